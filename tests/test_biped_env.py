@@ -1,0 +1,154 @@
+"""The TorchRL env: specs first, then determinism, independence, batching, rewards and
+bad input (torchrl test/libs/test_mujoco.py, dm_control suite_test.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from tensordict.nn import TensorDictModule
+from torchrl.collectors import Collector
+from torchrl.envs import RewardSum, StepCounter, TransformedEnv
+from torchrl.envs.utils import check_env_specs
+
+from cpgrl.envs.biped_env import BipedEnvConfig, PhysicsConfig, TagaBipedEnv
+
+
+def make(batch=(), seed=0, **kw):
+    return TagaBipedEnv(BipedEnvConfig(**kw), batch_size=batch, seed=seed)
+
+
+def torque_sequence(n, batch=(), seed=0, scale=30.0):
+    g = torch.Generator().manual_seed(seed)
+    return torch.randn(n, *batch, 6, generator=g) * scale
+
+
+def run(env, actions):
+    """Step ``env`` through ``actions`` from a reset; stack the next-observations."""
+    td = env.reset()
+    outs = []
+    for a in actions:
+        td["action"] = a
+        td = env.step(td)
+        outs.append(td["next"].clone())
+        td = td["next"].clone()
+    return torch.stack(outs)
+
+
+@pytest.mark.parametrize("batch", [(), (1,), (4,)])
+def test_check_env_specs(batch):
+    check_env_specs(make(batch))
+
+
+def test_check_env_specs_with_transforms():
+    env = TransformedEnv(make((4,)), StepCounter())
+    env.append_transform(RewardSum())
+    check_env_specs(env)
+    td = env.rollout(30, break_when_any_done=False)
+    assert td["next", "step_count"][:, -1].squeeze(-1).tolist() == [30] * 4
+    np.testing.assert_allclose(
+        td["next", "episode_reward"][:, -1], td["next", "reward"].sum(1), rtol=1e-5
+    )
+
+
+def test_collector_runs_random_policy():
+    collector = Collector(make((2,)), policy=None, frames_per_batch=40, total_frames=80)
+    n = 0
+    for batch in collector:
+        assert batch.numel() == 40
+        assert torch.isfinite(batch["next", "hip_pos"]).all()
+        n += batch.numel()
+    collector.shutdown()
+    assert n == 80
+
+
+def test_same_seed_same_rollout_and_resets_differ():
+    a = run(make(seed=3, init_noise=0.02), torque_sequence(20))
+    b = run(make(seed=3, init_noise=0.02), torque_sequence(20))
+    c = run(make(seed=4, init_noise=0.02), torque_sequence(20))
+    assert (a == b).all()
+    assert not torch.equal(a["theta"], c["theta"])
+    env = make(seed=0, init_noise=0.02)
+    assert not torch.equal(env.reset()["theta"], env.reset()["theta"])
+
+
+def test_two_envs_in_one_process_are_independent():
+    acts_a, acts_b = torque_sequence(15, seed=1), torque_sequence(15, seed=2)
+    alone = run(make(), acts_a)
+    ea, eb = make(), make()
+    ta, tb = ea.reset(), eb.reset()
+    outs = []
+    for a, b in zip(acts_a, acts_b):
+        ta["action"], tb["action"] = a, b
+        ta, tb = ea.step(ta)["next"].clone(), eb.step(tb)["next"].clone()
+        outs.append(ta.clone())
+    assert (torch.stack(outs) == alone).all()
+
+
+def test_batched_equals_looped():
+    acts = torque_sequence(20, batch=(3,))
+    batched = run(make((3,)), acts)
+    for i in range(3):
+        looped = run(make(()), acts[:, i])
+        for key in ("hip_pos", "theta", "dtheta", "grf", "reward", "terminated"):
+            assert torch.equal(batched[key][:, i], looped[key]), key
+
+
+def test_reward_is_sum_of_terms_and_matches_formula():
+    td = run(make(), torque_sequence(40))
+    torch.testing.assert_close(td["reward"], td["reward_height"] + td["reward_speed"])
+    h = 0.5 * (td["hip_pos"][:, 1] - 0.8 - td["foot_height"].min(-1).values)
+    s = 0.02 * td["hip_vel"][:, 0].clamp(-1, 1)
+    torch.testing.assert_close(td["reward_height"][:, 0], h)
+    torch.testing.assert_close(td["reward_speed"][:, 0], s)
+
+
+def test_fall_terminates_and_time_limit_truncates():
+    fall = make(n_substeps=5).rollout(1000)  # no torques worth the name: it falls
+    last = fall["next"][-1]
+    assert last["terminated"].item() and last["fall"].item() and not last["truncated"].item()
+    assert last["hip_pos"][1] < 0.7 <= fall["next", "hip_pos"][-2, 1]
+    short = make(n_substeps=5, episode_s=0.1)
+    zero = TensorDictModule(lambda hip: torch.zeros(6), in_keys=["hip_pos"], out_keys=["action"])
+    td = short.rollout(1000, policy=zero)
+    assert td.shape[0] == 20
+    assert td["next", "truncated"][-1].item() and not td["next", "terminated"][-1].item()
+    assert td["next", "time"][-1].item() == pytest.approx(0.1)
+
+
+def test_partial_reset():
+    env = make((2,))
+    td = env.reset()
+    for _ in range(10):
+        td["action"] = torch.full((2, 6), 20.0)
+        td = env.step(td)["next"]
+    before = td["hip_pos"].clone()
+    td["_reset"] = torch.tensor([[True], [False]])
+    out = env.reset(td)
+    torch.testing.assert_close(out["hip_pos"][0], torch.tensor([0.0, 1.09]))
+    torch.testing.assert_close(out["hip_pos"][1], before[1])
+    assert out["time"][:, 0].tolist() == pytest.approx([0.0, 0.05])
+
+
+def test_bad_actions_raise_clear_errors():
+    env = make()
+    td = env.reset()
+    td["action"] = torch.zeros(5)
+    with pytest.raises(ValueError, match="shape"):
+        env.step(td)
+    td["action"] = torch.tensor([0.0, float("nan"), 0, 0, 0, 0])
+    with pytest.raises(ValueError, match="non-finite"):
+        env.step(td)
+
+
+def test_simulator_blowup_terminates_with_flag_and_no_nan():
+    # a ground damper of 1e7 N s/m is explicitly unstable at a 1 ms step
+    env = TagaBipedEnv(BipedEnvConfig(physics=PhysicsConfig(bg=1e7)), seed=0)
+    td = env.rollout(1000)
+    last = td["next"][-1]
+    assert last["nonfinite"].item() and last["terminated"].item() and not last["fall"].item()
+    for key, value in td.items(True, True):
+        if value.is_floating_point():
+            assert torch.isfinite(value).all(), key
+    again = env.reset()  # the env recovers at the next reset
+    torch.testing.assert_close(again["hip_pos"], torch.tensor([0.0, 1.09]))

@@ -1,0 +1,132 @@
+"""Physics against the model: the spec's reference run, the ground's equilibrium, and
+PyBullet's own kinematics as oracles."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pybullet
+import pytest
+
+from cpgrl.envs.biped_physics import (
+    GRAVITY,
+    SHANK_LENGTH,
+    TOTAL_MASS,
+    BipedPhysics,
+    PhysicsConfig,
+)
+from cpgrl.envs.reference import max_deviation, torques_from_outputs
+
+Q_NAMES = ["hip_x", "hip_z", "theta_thigh_r", "theta_thigh_l", "theta_shank_r", "theta_shank_l"]
+
+
+def replay(ref, config: PhysicsConfig, until_s: float):
+    """Replay the reference's joint torques open loop (torque table on the CSV's u, ankles
+    gated by the CSV's contacts); returns the max deviation of q from the reference."""
+    phys = BipedPhysics(config)
+    tau_ref = torques_from_outputs(np.maximum(ref["u"], 0.0))
+    tau_ref[:, 4:] *= ref["contact"]
+    n = int(round(until_s / config.dt))
+    ts, qs = [], []
+    for k in range(n + 1):
+        t = k * config.dt
+        ts.append(t)
+        qs.append(phys.observe()[:6].copy())
+        tau = [np.interp(t, ref["t"], tau_ref[:, j]) for j in range(6)]
+        phys.step(tau, gate_ankle=False)
+    qs = np.array(qs)
+    return max_deviation(ts, {n: qs[:, i] for i, n in enumerate(Q_NAMES)}, ref, until_s)
+
+
+def test_initial_condition_matches_spec(reference):
+    phys = BipedPhysics()
+    o = phys.observe()
+    # spec section 5: right foot 3.5 mm and left foot 16 mm above ground
+    assert o[13] == pytest.approx(0.0035, abs=1e-4)
+    assert o[15] == pytest.approx(0.0165, abs=1e-4)
+    for i, name in enumerate(Q_NAMES):
+        assert o[i] == pytest.approx(reference[name][0], abs=1e-7)
+
+
+def test_foot_kinematics_agree_with_pybullet():
+    """The foot point computed in the theta convention equals PyBullet's own shank pose."""
+    phys = BipedPhysics()
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        q = [0.3, 1.2, *rng.uniform(-0.6, 0.6, 4)]
+        q[4] = q[2] + abs(q[4])  # knees flexed
+        q[5] = q[3] + abs(q[5])
+        o = phys.reset(q)
+        for leg, link in ((0, phys.joints[3]), (1, phys.joints[5])):
+            com, orn = pybullet.getLinkState(phys.body, link, physicsClientId=phys._p._client)[:2]
+            rot = np.array(pybullet.getMatrixFromQuaternion(orn)).reshape(3, 3)
+            foot = np.array(com) + rot @ np.array([0, 0, -SHANK_LENGTH / 2])
+            assert o[12 + 2 * leg] == pytest.approx(foot[0], abs=1e-9)
+            assert o[13 + 2 * leg] == pytest.approx(foot[2], abs=1e-9)
+
+
+def test_straight_legs_settle_where_ground_predicts():
+    """Both legs straight and vertical, no torques: an equilibrium; the feet sink by
+    total weight / (2 kg) = 3.43 cm."""
+    phys = BipedPhysics()
+    phys.reset((0.0, 1.1, 0.0, 0.0, 0.0, 0.0))
+    for _ in range(3000):
+        phys.step([0.0] * 6)
+    o = phys.observe()
+    sink = TOTAL_MASS * GRAVITY / (2 * phys.config.kg)
+    assert sink == pytest.approx(0.0343, abs=1e-4)
+    assert o[13] == pytest.approx(-sink, abs=2e-4)
+    assert o[15] == pytest.approx(-sink, abs=2e-4)
+    assert o[17] + o[19] == pytest.approx(TOTAL_MASS * GRAVITY, rel=1e-3)
+    assert abs(o[0]) < 1e-6 and np.abs(o[2:6]).max() < 1e-6
+
+
+@pytest.mark.parametrize("dt", [0.5e-3, 1e-3, 2e-3])
+def test_open_loop_replay_tracks_reference(reference, dt):
+    """The reference's torques, replayed open loop, reproduce the hip path and the
+    angles over 0.3 s. Measured (docs/physics.md): hip <= 0.8 mm, angles <= 28 mrad."""
+    dev = replay(reference, PhysicsConfig(dt=dt), 0.3)
+    assert dev["hip_x"] < 1.5e-3 and dev["hip_z"] < 1.5e-3, dev
+    assert max(dev[n] for n in Q_NAMES[2:]) < 0.035, dev
+
+
+def test_external_force_and_jacobian_ground_agree(reference):
+    """A ground force applied at the foot point (applyExternalForce) and the same force
+    mapped onto the joints through the leg's Jacobian give the same motion."""
+    a = replay(reference, PhysicsConfig(ground_force="joint"), 0.2)
+    b = replay(reference, PhysicsConfig(ground_force="external"), 0.2)
+    for name in Q_NAMES:
+        assert a[name] == pytest.approx(b[name], abs=2e-3), name
+
+
+def test_knee_limit_blocks_hyperextension():
+    """Pushing the knee into hyper-extension with a large torque: flexion stays >= 0."""
+    phys = BipedPhysics()
+    phys.reset((0.0, 2.0, 0.0, 0.0, 0.0, 0.0))
+    worst = 0.0
+    for _ in range(200):
+        phys.step([0.0, 0.0, 100.0, 100.0, 0.0, 0.0])  # +Tr3 extends the knee
+        o = phys.observe()
+        worst = min(worst, o[4] - o[2], o[5] - o[3])
+    assert worst > -2e-3
+
+
+def test_ankle_torque_only_in_stance():
+    a, b = BipedPhysics(), BipedPhysics()
+    a.reset((0.0, 2.0, 0.1, -0.1, 0.2, 0.0))  # airborne: no contact
+    b.reset((0.0, 2.0, 0.1, -0.1, 0.2, 0.0))
+    for _ in range(50):
+        a.step([0, 0, 0, 0, 300.0, -300.0])
+        b.step([0, 0, 0, 0, 0, 0])
+    np.testing.assert_allclose(a.observe(), b.observe(), atol=1e-12)
+
+
+def test_bad_config_is_rejected():
+    with pytest.raises(ValueError, match="dt"):
+        PhysicsConfig(dt=-1.0)
+    with pytest.raises(ValueError, match="knee"):
+        PhysicsConfig(knee="spring")
+    with pytest.raises(ValueError, match="6 entries"):
+        BipedPhysics().reset((0.0, 1.0))
+    assert math.isfinite(BipedPhysics().observe().sum())
