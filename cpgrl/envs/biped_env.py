@@ -81,6 +81,9 @@ class BipedEnvConfig:
             state, counts as a simulator blow-up (walking stays below about 20).
         blowup_height: the hip above this height (m) is a blow-up too (the body was
             thrown up by an unstable integration; it starts at 1.09 m).
+        push_time_s, push_impulse_ns, push_duration_s: a horizontal push on the hip
+            (N s, + forward) spread evenly over ``push_duration_s`` from ``push_time_s``
+            (``None``: no push), for robustness tests.
     """
 
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
@@ -93,6 +96,9 @@ class BipedEnvConfig:
     torque_limits: list[float] = field(default_factory=lambda: [400.0, 400.0, 150.0, 150.0, 600.0, 600.0])
     blowup_velocity: float = 200.0
     blowup_height: float = 5.0
+    push_time_s: float | None = None
+    push_impulse_ns: float = 0.0
+    push_duration_s: float = 0.1
 
     def __post_init__(self):
         if isinstance(self.physics, dict):
@@ -234,12 +240,16 @@ class TagaBipedEnv(EnvBase):
         alive = ~self._dead
         blown = np.zeros(self.n_envs, dtype=bool)
         live = [(i, self.physics[i]) for i in np.flatnonzero(alive)]
-        limit, top = self.config.blowup_velocity, self.config.blowup_height
-        for _ in range(self.config.n_substeps):
+        c = self.config
+        limit, top = c.blowup_velocity, c.blowup_height
+        for _ in range(c.n_substeps):
             obs = self._obs
             tau = self._torques(action, obs)
             for i, phys in live:
-                phys.step(tau[i])
+                if c.push_time_s is not None and 0.0 <= phys.time - c.push_time_s < c.push_duration_s - 1e-12:
+                    phys.step(tau[i], hip_force=c.push_impulse_ns / c.push_duration_s)
+                else:
+                    phys.step(tau[i])
             self._advance(action, obs, alive)
             lost = False
             for i, phys in live:
@@ -254,7 +264,6 @@ class TagaBipedEnv(EnvBase):
                 live = [(i, p) for i, p in live if alive[i]]
         self._steps += 1
         obs = self._obs
-        c = self.config
         r_h = rewards.height_term(obs[:, 1], obs[:, 13], obs[:, 15], weight=c.height_weight)
         r_s = rewards.speed_term(obs[:, 6], weight=c.speed_weight)
         fall = (obs[:, 1] < c.fall_height) & ~blown

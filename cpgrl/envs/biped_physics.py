@@ -22,12 +22,14 @@ theta_shank_r, theta_shank_l)`` with rates ``dq``. PyBullet's joints are
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
-from dataclasses import dataclass, field
+import os
+import sys
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Literal
 
 import numpy as np
 import pybullet
@@ -68,6 +70,25 @@ CONTACT = slice(20, 22)  # (c_r, c_l), 0.0 or 1.0
 REFERENCE_Q0 = (0.0, 1.09, -0.05 * math.pi, 0.07 * math.pi, -0.05 * math.pi, 0.07 * math.pi)
 
 
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Silence C-level writes to stdout (file descriptor 1) for the duration."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):  # no real stdout (e.g. captured)
+        yield
+        return
+    sys.stdout.flush()
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), fd)
+            yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
+
+
 def urdf_path() -> str:
     """Path of ``taga_biped.urdf``: the repository's ``urdf/`` folder (source or editable
     install), else the copy a wheel installs as package data ``cpgrl.urdf``."""
@@ -95,8 +116,8 @@ class PhysicsConfig:
     """
 
     dt: float = 1e-3
-    knee: Literal["limit", "torque"] = "limit"
-    ground_force: Literal["joint", "external"] = "joint"
+    knee: str = "limit"
+    ground_force: str = "joint"
     kg: float = 10000.0
     bg: float = 1000.0
     b1: float = 10.0
@@ -105,7 +126,6 @@ class PhysicsConfig:
     kk: float = 10000.0
     solver_iterations: int = 50
     gravity: float = GRAVITY
-    extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
         if not (self.dt > 0 and math.isfinite(self.dt)):
@@ -130,7 +150,8 @@ class BipedPhysics:
     def __init__(self, config: PhysicsConfig | None = None):
         self.config = config or PhysicsConfig()
         c = self.config
-        self._p = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        with _quiet_stdout():  # pybullet prints "argv[0]=" on every connect
+            self._p = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
         p = self._p
         p.setGravity(0, 0, -c.gravity)
         p.setPhysicsEngineParameter(
@@ -221,7 +242,7 @@ class BipedPhysics:
         return self._obs
 
     # ------------------------------------------------------------------ dynamics
-    def step(self, torques, gate_ankle: bool = True) -> None:
+    def step(self, torques, gate_ankle: bool = True, hip_force: float = 0.0) -> None:
         """Advance one physics step with the six model torques ``(Tr1, ..., Tr6)``.
 
         Args:
@@ -229,6 +250,7 @@ class BipedPhysics:
                 (N m, spec section 2 table; positive increases the angle it acts on).
             gate_ankle: multiply the ankle torques by the contact flags (the model: the
                 ankle acts only in stance). Pass ``False`` to apply them as given.
+            hip_force: an external horizontal force on the hip (N, + forward), e.g. a push.
         """
         c = self.config
         o = self.observe()
@@ -236,7 +258,7 @@ class BipedPhysics:
         if gate_ankle:
             tr[4] *= o[20]
             tr[5] *= o[21]
-        forces = [0.0, 0.0]
+        forces = [float(hip_force), 0.0]
         joint_tau = []
         for leg in (0, 1):
             th_t, th_s = o[2 + leg], o[4 + leg]

@@ -1,0 +1,122 @@
+"""The virtual system of the CPG-actor-critic: the basic CPG and the body as one env.
+
+Sato, Nakamura & Ishii (2002) section 3: the neuron input is split into the fixed
+``I^fix = W^fix y + I^bias`` (the *basic CPG*, inside this env) and the actor's ``u``
+(this env's action). The env's state is ``(nu, x)``: the CPG's ``(u, v)`` and the body; so
+the actor is a memoryless policy on a fully observed MDP.
+
+MDP, on top of :class:`~cpgrl.envs.biped_env.TagaBipedEnv` (same body keys, reward and
+episode end):
+
+* **Action** ``"action"``, ``(*batch, 12)``: the input ``u_i`` added to each neuron
+  (the actor's output, e.g. Taga's feedback ``Feed(S; a)``), held over the control
+  interval, clamped to ``[-action_limit, action_limit]``.
+* **Extra observation**: ``("cpg", "u")``, ``("cpg", "v")``, ``("cpg", "y")`` (12 each: the
+  neurons' inner, adaptation and output states), ``"sensors"`` (Taga's S, 8), and
+  ``"torques"`` (6, the model torques applied during the last physics step, ankles
+  after stance gating).
+* Inside a control interval body and CPG are integrated together at the physics step:
+  the torques come from the CPG outputs ``y`` of the current state, then the CPG takes one
+  step (explicit Euler or RK4) with the held action. The CPG starts at ``u = v = 0``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torchrl.data import Bounded, Composite, Unbounded
+
+from cpgrl.cpg import matsuoka
+from cpgrl.cpg.network import CPGConfig
+from cpgrl.envs.biped_env import BipedEnvConfig, TagaBipedEnv
+from cpgrl.envs.reference import torques_from_outputs
+
+
+@dataclass
+class VirtualEnvConfig(BipedEnvConfig):
+    """:class:`BipedEnvConfig` with the virtual system's defaults.
+
+    Args:
+        n_substeps: 30 physics steps of 1 ms: the largest control interval (u held) at
+            which Taga's gains still give the reference gait at u0 = 5.0, 5.5 and 6.0
+            (35 ms falls at u0 = 6.0, 40 ms at 5.5; ``docs/physics.md``).
+        action_limit: bound on each entry of the action ``u`` (Taga's feedback peaks at
+            about 14 in the reference gait).
+    """
+
+    n_substeps: int = 30
+    action_limit: float = 50.0
+
+
+class VirtualBipedEnv(TagaBipedEnv):
+    """Basic CPG + PyBullet body; the action is the actor's input ``u`` to the 12 neurons.
+
+    Args:
+        config: :class:`VirtualEnvConfig`.
+        cpg: :class:`~cpgrl.cpg.network.CPGConfig` of the basic CPG (Taga's by default).
+        batch_size, seed, device: as for :class:`TagaBipedEnv`.
+    """
+
+    def __init__(
+        self,
+        config: VirtualEnvConfig | None = None,
+        cpg: CPGConfig | None = None,
+        batch_size=(),
+        seed=None,
+        device="cpu",
+    ):
+        config = config or VirtualEnvConfig()
+        self.cpg_config = cpg or CPGConfig()
+        n = int(np.prod(batch_size)) if len(batch_size) else 1
+        self._cpg_params = self.cpg_config.arrays()
+        self._stepper = {"euler": matsuoka.euler_step, "rk4": matsuoka.rk4_step}[
+            self.cpg_config.integrator
+        ]
+        self._u = np.zeros((n, matsuoka.N_NEURONS))
+        self._v = np.zeros((n, matsuoka.N_NEURONS))
+        self._tau = np.zeros((n, 6))
+        super().__init__(config, batch_size=batch_size, seed=seed, device=device)
+
+    def _make_action_spec(self):
+        lim = float(self.config.action_limit)
+        return Bounded(-lim, lim, shape=(*self.batch_size, matsuoka.N_NEURONS))
+
+    def _extra_specs(self) -> dict:
+        bs = self.batch_size
+        cpg = Composite(
+            u=Unbounded(shape=(*bs, 12)), v=Unbounded(shape=(*bs, 12)),
+            y=Unbounded(shape=(*bs, 12)), shape=bs,
+        )  # fmt: skip
+        return {"cpg": cpg, "sensors": Unbounded(shape=(*bs, 8)), "torques": Unbounded(shape=(*bs, 6))}
+
+    def _torques(self, action, obs):
+        tau = torques_from_outputs(matsuoka.relu(self._u))
+        self._tau[:] = tau
+        self._tau[:, 4:] *= obs[:, 20:22]  # what the body feels: ankles in stance only
+        return tau
+
+    def _advance(self, action, obs, alive):
+        u, v = self._stepper(self._u, self._v, action, self.config.physics.dt, *self._cpg_params)
+        # in place: an EnvBase is an nn.Module, whose attribute assignment is slow
+        self._u[alive] = u[alive]
+        self._v[alive] = v[alive]
+
+    def _reset_internal(self, idx):
+        self._u[idx] = 0.0
+        self._v[idx] = 0.0
+        self._tau[idx] = 0.0
+
+    def _extra_obs(self) -> dict:
+        o = self._obs
+        s = matsuoka.sensors(o[:, 2:6], o[:, 8:12], o[:, 20:22])
+        return {
+            ("cpg", "u"): self._u, ("cpg", "v"): self._v, ("cpg", "y"): matsuoka.relu(self._u),
+            "sensors": s, "torques": self._tau,
+        }  # fmt: skip
+
+    def cpg_state(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Copies of the CPG state ``(u, v)``, ``(*batch, 12)``."""
+        bs = self.batch_size
+        return (torch.tensor(self._u).reshape(*bs, 12), torch.tensor(self._v).reshape(*bs, 12))

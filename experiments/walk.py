@@ -1,0 +1,68 @@
+"""Run a CPG controller on Taga's biped and measure its gait.
+
+    python experiments/walk.py actor.preset=taga duration_s=20
+    python experiments/walk.py actor.gains='[1.5,1.0,1.5,1.5,-3.0,1.5,3.0,1.5]' cpg.u0=6.0
+
+Writes into the Hydra run folder: ``config.yaml`` (resolved), ``metrics.json``,
+``trajectory.npz``, ``gait.png`` (stick figures every 0.1 s), ``timeseries.png`` (angles,
+contacts, hip height, CPG outputs) and ``walk.gif``. The last stdout line is the metrics
+JSON (fell, time_survived_s, distance_m, mean_speed_mps, stride_period_s,
+stride_length_m, duty_factor, hip_height_min/max_m, walks, ...).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import hydra
+import numpy as np
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+from cpgrl.config import WalkRunConfig, to_dataclass
+from cpgrl.cpg.feedback import FeedbackActor
+from cpgrl.evaluate import rollout_controller, trajectory_metrics
+from cpgrl.viz.gait import frame_interval, save_video, stick_figure, time_series
+
+log = logging.getLogger("walk")
+
+
+def run_walk(cfg: WalkRunConfig, out: Path) -> dict:
+    """Roll out, measure and draw one controller; returns the metrics."""
+    # --- build the actor
+    actor = FeedbackActor(cfg.actor)
+    # --- run it (frames only for the video's length: a second, short run)
+    traj = rollout_controller(cfg.env, cfg.cpg, actor, cfg.duration_s, seed=cfg.seed)
+    metrics = trajectory_metrics(traj, cfg.criterion)
+    metrics["gains"] = [round(float(g), 6) for g in actor.gains.detach()]
+    metrics["u0"] = cfg.cpg.u0
+    metrics["control_interval_s"] = cfg.env.control_dt
+    # --- save
+    np.savez_compressed(out / "trajectory.npz", **traj)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    stick_figure(traj, out / "gait.png", title=f"gains {metrics['gains']}, u0 = {cfg.cpg.u0}")
+    time_series(traj, out / "timeseries.png")
+    if cfg.video.enabled:
+        every = frame_interval(cfg.video.fps, cfg.env.control_dt)
+        clip = rollout_controller(
+            cfg.env, cfg.cpg, actor, min(cfg.video.seconds, cfg.duration_s),
+            frame_every_s=every, frame_size=(cfg.video.width, cfg.video.height), seed=cfg.seed,
+        )  # fmt: skip
+        save_video(clip["frames"], out / f"walk.{cfg.video.format}", fps=1.0 / every)
+    return metrics
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="walk")
+def main(dcfg: DictConfig) -> None:
+    cfg: WalkRunConfig = to_dataclass(dcfg)
+    out = Path(HydraConfig.get().runtime.output_dir)
+    (out / "config.yaml").write_text(OmegaConf.to_yaml(dcfg, resolve=True))
+    metrics = run_walk(cfg, out)
+    log.info("run folder: %s", out)
+    print(json.dumps(metrics))
+
+
+if __name__ == "__main__":
+    main()

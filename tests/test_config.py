@@ -1,0 +1,49 @@
+"""Every config composes into its typed schema; bad overrides fail naming the key."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.errors import ConfigCompositionException
+from omegaconf.errors import OmegaConfBaseException
+
+import cpgrl.config as config
+
+CONF = str(Path(__file__).resolve().parents[1] / "conf")
+PRIMARY = sorted(p.stem for p in Path(CONF).glob("*.yaml"))
+
+
+def load(name, overrides=()):
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        return compose(config_name=name, overrides=list(overrides))
+
+
+@pytest.mark.parametrize("name", PRIMARY)
+def test_every_primary_config_composes_to_dataclasses(name):
+    cfg = config.to_dataclass(load(name))
+    assert type(cfg).__module__ == "cpgrl.config"
+
+
+def test_walk_overrides_reach_the_dataclasses():
+    cfg = config.to_dataclass(load("walk", ["cpg.u0=6.0", "actor.gains=[1,2,3,4,5,6,7,8]"]))
+    assert cfg.cpg.u0 == 6.0 and cfg.actor.gains == [1, 2, 3, 4, 5, 6, 7, 8]
+    assert cfg.env.physics.dt == 1e-3 and cfg.env.n_substeps == 30
+
+
+@pytest.mark.parametrize(
+    "override,key",
+    [("env.n_substepz=3", "n_substepz"), ("duration_s=abc", "duration_s"), ("cpg.u0=[1]", "u0")],
+)
+def test_bad_overrides_fail_naming_the_key(override, key):
+    with pytest.raises((ConfigCompositionException, OmegaConfBaseException)) as err:
+        load("walk", [override])
+    assert key in str(err.value) + str(err.value.__cause__)
+
+
+def test_bad_values_fail_in_post_init():
+    with pytest.raises(ValueError, match="unknown actor preset"):
+        config.to_dataclass(load("walk", ["actor.preset=tagga"]))
+    with pytest.raises(ValueError, match="integrator"):
+        config.to_dataclass(load("walk", ["cpg.integrator=midpoint"]))

@@ -1,0 +1,105 @@
+"""The torch CPG module: batching, integrators and gradients (BPTT)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from cpgrl.cpg import matsuoka
+from cpgrl.cpg.network import CPG_PARAMS, CPGConfig, MatsuokaCPG
+
+
+def drive(n_steps, batch, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return torch.randn(n_steps, *batch, 12, generator=g, dtype=torch.float64)
+
+
+def test_batched_equals_looped():
+    cpg = MatsuokaCPG(dtype=torch.float64)
+    d = drive(300, (4,))
+    u, v = cpg.initial_state((4,), dtype=torch.float64)
+    us, _ = cpg.rollout(u, v, d, 1e-3, 300)
+    for i in range(4):
+        ui, vi = cpg.initial_state((), dtype=torch.float64)
+        usi, _ = cpg.rollout(ui, vi, d[:, i], 1e-3, 300)
+        torch.testing.assert_close(us[:, i], usi, rtol=0, atol=1e-12)
+
+
+def test_numpy_and_torch_paths_agree():
+    """The env integrates with numpy, the module with torch: one function, same numbers."""
+    cpg = MatsuokaCPG(dtype=torch.float64)
+    params = CPGConfig().arrays()
+    u_np, v_np = np.zeros(12), np.zeros(12)
+    u_t, v_t = cpg.initial_state((), dtype=torch.float64)
+    d = drive(500, ())
+    for k in range(500):
+        u_np, v_np = matsuoka.euler_step(u_np, v_np, d[k].numpy(), 1e-3, *params)
+        u_t, v_t = cpg.step(u_t, v_t, d[k], 1e-3)
+    np.testing.assert_allclose(u_t.numpy(), u_np, atol=1e-12)
+
+
+def euler_vs_fine_rk4(dt: float, seconds: float = 1.0) -> torch.Tensor:
+    """|y_euler - y_rk4| of the free-running network (Taga's constants, no feedback):
+    Euler at ``dt`` against RK4 at 0.1 ms, sampled at the same instants."""
+    cpg = MatsuokaCPG(dtype=torch.float64)
+    u, v = cpg.initial_state((), dtype=torch.float64)
+    zero = torch.zeros(12, dtype=torch.float64)
+    n, m = int(round(seconds / dt)), int(round(dt / 1e-4))
+    ue, _ = cpg.rollout(u, v, zero, dt, n)
+    rk4 = MatsuokaCPG(CPGConfig(integrator="rk4"), dtype=torch.float64)
+    ur, _ = rk4.rollout(u, v, zero, 1e-4, n * m)
+    return (matsuoka.relu(ue) - matsuoka.relu(ur[m - 1 :: m])).abs()
+
+
+def test_euler_at_physics_step_agrees_with_fine_rk4():
+    """Euler at 1 ms (the default physics step) against RK4 at a 10x smaller step over 1 s.
+    Measured: max 0.090, mean 0.0052, on outputs that range over [0, 4.1]; and the error
+    halves with the step (first order)."""
+    err = euler_vs_fine_rk4(1e-3)
+    assert err.max() < 0.12 and err.mean() < 0.008
+    ratio = err.max() / euler_vs_fine_rk4(0.5e-3).max()
+    assert 1.7 < ratio < 2.3
+
+
+def test_free_network_oscillates_in_antiphase():
+    cpg = MatsuokaCPG(dtype=torch.float64)
+    u, v = cpg.initial_state((), dtype=torch.float64)
+    u0 = u.clone()
+    u0[0] = 0.1  # break the symmetry
+    us, _ = cpg.rollout(u0, v, torch.zeros(12, dtype=torch.float64), 1e-3, 4000)
+    y = matsuoka.relu(us[2000:]).numpy()
+    assert np.corrcoef(y[:, 0], y[:, 1])[0, 1] < -0.5  # right hip flexor vs extensor
+    assert np.corrcoef(y[:, 0], y[:, 2])[0, 1] < -0.5  # right vs left hip flexor
+    assert y[:, 0].std() > 0.1
+
+
+def test_gradients_through_two_seconds_are_finite():
+    cpg = MatsuokaCPG(CPGConfig(learnable=list(CPG_PARAMS)))
+    u, v = cpg.initial_state(())
+    u = u + 0.1 * torch.arange(12) / 12
+    d = torch.zeros(12, requires_grad=True)
+    us, vs = cpg.rollout(u, v, d, 1e-3, 2000)
+    loss = matsuoka.relu(us).pow(2).mean() + vs.mean()
+    loss.backward()
+    for name, p in cpg.named_parameters():
+        assert p.grad is not None and torch.isfinite(p.grad).all(), name
+        assert p.grad.abs().sum() > 0, name
+    assert torch.isfinite(d.grad).all() and d.grad.abs().sum() > 0
+    assert {n for n, _ in cpg.named_parameters()} == set(CPG_PARAMS)
+
+
+def test_module_holds_no_state():
+    cpg = MatsuokaCPG()
+    before = {k: v.clone() for k, v in cpg.state_dict().items()}
+    u, v = cpg.initial_state((2,))
+    cpg.rollout(u, v, torch.ones(2, 12), 1e-3, 50)
+    for k, val in cpg.state_dict().items():
+        assert torch.equal(before[k], val), k
+
+
+def test_bad_config():
+    with pytest.raises(ValueError, match="integrator"):
+        CPGConfig(integrator="midpoint")
+    with pytest.raises(ValueError, match="learnable"):
+        CPGConfig(learnable=["gamma"])

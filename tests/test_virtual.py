@@ -1,0 +1,118 @@
+"""The virtual system (basic CPG + body) and Taga's gait: the spec's reference run and
+its gait numbers are the oracles."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from torchrl.collectors import Collector
+from torchrl.envs.utils import check_env_specs
+
+from cpgrl.cpg.feedback import ActorConfig, FeedbackActor, make_actor_module
+from cpgrl.cpg.network import CPGConfig
+from cpgrl.envs.reference import max_deviation
+from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
+from cpgrl.evaluate import evaluate_walk, rollout_controller, trajectory_metrics
+
+TAGA = ActorConfig(preset="taga")
+
+
+@pytest.mark.parametrize("batch", [(), (4,)])
+def test_check_env_specs(batch):
+    check_env_specs(VirtualBipedEnv(batch_size=batch, seed=0))
+
+
+def test_collector_with_the_feedback_actor():
+    env = VirtualBipedEnv(batch_size=(2,))
+    policy = make_actor_module(FeedbackActor(TAGA))
+    collector = Collector(env, policy=policy, frames_per_batch=20, total_frames=40)
+    batches = list(collector)
+    collector.shutdown()
+    assert len(batches) == 2 and all(b.numel() == 20 for b in batches)
+    # the policy's action is the structured feedback of the observed sensors
+    b = batches[0]
+    want = FeedbackActor(TAGA)(b["sensors"], b["cpg", "y"])
+    torch.testing.assert_close(b["action"], want)
+
+
+def test_closed_loop_tracks_reference_first_second(reference):
+    """Feedback refreshed every physics step (control interval 1 ms): the exact model.
+    Measured: hip x 2.2 mm, angles at most 25 mrad over 1 s."""
+    env = VirtualEnvConfig(n_substeps=1)
+    traj = rollout_controller(env, CPGConfig(), FeedbackActor(TAGA), 1.0)
+    names = ["theta_thigh_r", "theta_thigh_l", "theta_shank_r", "theta_shank_l"]
+    values = {"hip_x": traj["hip_pos"][:, 0], **{n: traj["theta"][:, i] for i, n in enumerate(names)}}
+    dev = max_deviation(traj["time"], values, reference, 1.0)
+    assert dev["hip_x"] < 4e-3, dev
+    assert max(dev[n] for n in names) < 0.035, dev
+    # the CPG too: the neurons' states follow the reference's (u spans 19 over this
+    # second; measured: mean deviation 0.027, max 0.76 at a sharp switch)
+    u_ref = np.stack([np.interp(traj["time"], reference["t"], reference["u"][:, i]) for i in range(12)], -1)
+    u_dev = np.abs(traj["cpg_u"] - u_ref)
+    assert u_dev.mean() < 0.05 and u_dev.max() < 1.2
+
+
+def test_taga_gait_matches_reference_numbers():
+    """Spec section 6 at the default control interval (30 ms): walks 20 s, speed within
+    5 % of 1.32 m/s, stride period within 5 % of 1.122 s, stride length within 10 % of
+    1.48 m, hip height in [0.98, 1.07] m."""
+    m = evaluate_walk(VirtualEnvConfig(), CPGConfig(), FeedbackActor(TAGA))
+    assert m["walks"] and not m["fell"], m
+    assert m["mean_speed_mps"] == pytest.approx(1.32, rel=0.05)
+    assert m["stride_period_s"] == pytest.approx(1.122, rel=0.05)
+    assert m["stride_length_m"] == pytest.approx(1.48, rel=0.10)
+    assert 0.98 <= m["hip_height_min_m"] and m["hip_height_max_m"] <= 1.07
+    assert 0.5 < m["duty_factor"] < 0.62
+
+
+@pytest.mark.parametrize("u0,speed", [(5.0, 1.24), (6.0, 1.38)])
+def test_tonic_drive_sets_speed(u0, speed):
+    m = evaluate_walk(VirtualEnvConfig(), CPGConfig(u0=u0), FeedbackActor(TAGA))
+    assert m["walks"], m
+    assert m["mean_speed_mps"] == pytest.approx(speed, rel=0.05)
+
+
+def test_zero_gains_fall_within_a_second():
+    traj = rollout_controller(VirtualEnvConfig(), CPGConfig(), FeedbackActor(ActorConfig(preset="zero")), 5.0)
+    m = trajectory_metrics(traj)
+    assert m["fell"] and m["time_survived_s"] < 1.0
+
+
+def test_batched_equals_looped():
+    g = torch.Generator().manual_seed(0)
+    acts = torch.randn(15, 3, 12, generator=g) * 3
+    env = VirtualBipedEnv(batch_size=(3,))
+    td = env.reset()
+    batched = []
+    for a in acts:
+        td["action"] = a
+        td = env.step(td)["next"]
+        batched.append(td["cpg", "u"].clone())
+    for i in range(3):
+        single = VirtualBipedEnv()
+        tdi = single.reset()
+        for k, a in enumerate(acts[:, i]):
+            tdi["action"] = a
+            tdi = single.step(tdi)["next"]
+            assert torch.equal(tdi["cpg", "u"], batched[k][i])
+
+
+def test_cpg_state_resets_and_torques_follow_outputs():
+    env = VirtualBipedEnv()
+    td = env.reset()
+    assert td["cpg", "u"].abs().sum() == 0 and td["cpg", "v"].abs().sum() == 0
+    td["action"] = torch.zeros(12)
+    td = env.step(td)["next"]
+    y = td["cpg", "y"].double()
+    assert torch.equal(y, td["cpg", "u"].clamp(min=0).double())
+    assert td["cpg", "u"].abs().sum() > 0
+    assert env.reset()["cpg", "u"].abs().sum() == 0
+
+
+def test_bad_action_shape():
+    env = VirtualBipedEnv()
+    td = env.reset()
+    td["action"] = torch.zeros(6)
+    with pytest.raises(ValueError, match=r"\(12,\)"):
+        env.step(td)
