@@ -1,0 +1,141 @@
+"""The NGnet as a Q-critic over the virtual system: input features from a tensordict,
+the Sarsa target, and a ``TensorDictModule`` view for TorchRL.
+
+The critic's input is ``z = (nu, x, u)`` (Sato et al. 2002): the CPG state, the body state
+without hip x, and the actor's output. Each block is scaled to unit size by a fixed,
+named scale so that one initial unit width fits every dimension.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule
+from torch import nn
+
+from cpgrl.ngnet.model import NGnet, NGnetConfig
+
+# name -> (tensordict key, column selection, scale). Scales are the typical magnitudes in
+# Taga's gait (u up to about 4, v about 1.5, angles 0.8 rad, rates 8 rad/s).
+FEATURES: dict[str, tuple] = {
+    "cpg_u": (("cpg", "u"), slice(None), 3.0),
+    "cpg_v": (("cpg", "v"), slice(None), 1.5),
+    "hip_z": ("hip_pos", slice(1, 2), 0.05),
+    "hip_vel": ("hip_vel", slice(None), 1.0),
+    "theta": ("theta", slice(None), 0.5),
+    "dtheta": ("dtheta", slice(None), 5.0),
+    "contact": ("contact", slice(None), 1.0),
+    "action_flexor": ("action", slice(0, None, 2), 5.0),
+    "action": ("action", slice(None), 5.0),
+}
+FEATURE_OFFSETS = {"hip_z": 1.0}
+FEATURE_SIZES = {"cpg_u": 12, "cpg_v": 12, "hip_z": 1, "hip_vel": 2, "theta": 4, "dtheta": 4,
+                 "contact": 2, "action_flexor": 6, "action": 12}  # fmt: skip
+
+
+@dataclass
+class CriticConfig:
+    """The Q-critic: which features, and the NGnet underneath.
+
+    Args:
+        features: names from ``FEATURES``; the action block (``action_flexor``: the six
+            independent u of the structured feedback, or ``action``: all 12) must be last.
+            The default is the paper's full input, 24 + 11 + 6 = 41 dimensions.
+        ngnet: the :class:`NGnetConfig`.
+    """
+
+    features: list[str] = field(
+        default_factory=lambda: ["cpg_u", "cpg_v", "hip_z", "hip_vel", "theta", "dtheta", "action_flexor"]
+    )
+    ngnet: NGnetConfig = field(
+        default_factory=lambda: NGnetConfig(lam=0.999, schedule="annealed", lam_start=0.99, tau=2000.0,
+                                            init_width=1.0, produce_error=0.05, sigma2_init=1e-3,
+                                            max_units=60)
+    )  # fmt: skip
+
+    def __post_init__(self):
+        unknown = [f for f in self.features if f not in FEATURES]
+        if unknown:
+            raise ValueError(f"unknown critic features {unknown}; choose from {sorted(FEATURES)}")
+        if not self.features or self.features[-1] not in ("action_flexor", "action"):
+            raise ValueError("the last critic feature must be the action block ('action_flexor' or 'action')")
+        if isinstance(self.ngnet, dict):
+            self.ngnet = NGnetConfig(**self.ngnet)
+
+    @property
+    def in_dim(self) -> int:
+        return sum(FEATURE_SIZES[f] for f in self.features)
+
+    @property
+    def action_dim(self) -> int:
+        return FEATURE_SIZES[self.features[-1]]
+
+
+def features(td: TensorDictBase, names: list[str]) -> torch.Tensor:
+    """Scaled critic input ``z`` ``(*batch, N)`` from a tensordict."""
+    cols = []
+    for name in names:
+        key, sel, scale = FEATURES[name]
+        cols.append((td.get(key)[..., sel] - FEATURE_OFFSETS.get(name, 0.0)) / scale)
+    return torch.cat(cols, dim=-1)
+
+
+def sarsa_target(reward, q_next, terminated, gamma: float):
+    """``r + gamma Q(z')``, or ``r`` at a terminal step (eq. 7-8 of Sato et al. 2002)."""
+    return reward + gamma * q_next * (~terminated).to(reward.dtype)
+
+
+class QCritic(nn.Module):
+    """Q(z) = NGnet(z): the CPG-actor-critic's critic.
+
+    Args:
+        config: :class:`CriticConfig`.
+    """
+
+    def __init__(self, config: CriticConfig | None = None):
+        super().__init__()
+        self.config = config or CriticConfig()
+        self.net = NGnet(self.config.in_dim, 1, self.config.ngnet)
+
+    def features(self, td: TensorDictBase) -> torch.Tensor:
+        return features(td, self.config.features)
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        """Q of scaled inputs ``(..., N)`` -> ``(..., 1)``; 0 before the first update."""
+        if self.net.n_units == 0:
+            return torch.zeros(*z.shape[:-1], 1, dtype=z.dtype)
+        return self.net(z)
+
+    def action_gradient(self, z: torch.Tensor) -> torch.Tensor:
+        """dQ/du in the critic's scaled action units, ``(B, action_dim)`` (spec 4.3)."""
+        if self.net.n_units == 0:
+            return torch.zeros(z.shape[0], self.config.action_dim, dtype=z.dtype)
+        return self.net.grad_input(z)[:, -self.config.action_dim :]
+
+    @property
+    def action_scale(self) -> float:
+        return FEATURES[self.config.features[-1]][2]
+
+    def value_module(self, out_key="state_action_value") -> TensorDictModule:
+        """A TorchRL value module reading the raw keys and writing ``out_key``."""
+        keys = []
+        for name in self.config.features:
+            k = FEATURES[name][0]
+            if k not in keys:
+                keys.append(k)
+        names = self.config.features
+
+        class _Q(nn.Module):
+            def __init__(self, critic):
+                super().__init__()
+                self.critic = critic
+
+            def forward(self, *tensors):
+                from tensordict import TensorDict
+
+                td = TensorDict(dict(zip(keys, tensors)), batch_size=tensors[0].shape[:-1])
+                return self.critic(features(td, names).double()).float()
+
+        return TensorDictModule(_Q(self), in_keys=keys, out_keys=[out_key])

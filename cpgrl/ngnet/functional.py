@@ -1,0 +1,82 @@
+"""Pure math of the normalized Gaussian network (Sato & Ishii 2000, section 2).
+
+Shapes: B samples, M units, N input dims, D output dims; ``x~ = (x, 1)``.
+
+    y(x)   = sum_i N_i(x) W~_i x~                       (eq. 1)
+    N_i(x) = G_i(x) / sum_j G_j(x)
+    G_i(x) = (2 pi)^(-N/2) |Sigma_i|^(-1/2) exp(-1/2 (x - mu_i)^T Sigma_i^-1 (x - mu_i))
+
+Everything is computed in log space with a max-subtraction; dead units (``alive`` False)
+get log-activation -inf.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+
+def augment(x: torch.Tensor) -> torch.Tensor:
+    """``x~ = (x, 1)``: ``(..., N) -> (..., N + 1)``."""
+    return torch.cat([x, torch.ones_like(x[..., :1])], dim=-1)
+
+
+def mahalanobis_sq(x, mu, prec):
+    """``(x - mu_i)^T Sigma_i^-1 (x - mu_i)``: x ``(B, N)``, mu ``(M, N)``, prec
+    ``(M, N, N)`` -> ``(B, M)``."""
+    d = x[:, None, :] - mu[None]  # (B, M, N)
+    return torch.einsum("bmn,mnk,bmk->bm", d, prec, d)
+
+
+def log_gaussian(x, mu, prec, logdet_cov, alive):
+    """``log G_i(x)``, ``(B, M)``; -inf for dead units."""
+    n = x.shape[-1]
+    lg = -0.5 * (n * math.log(2 * math.pi) + logdet_cov[None] + mahalanobis_sq(x, mu, prec))
+    return lg.masked_fill(~alive[None], float("-inf"))
+
+
+def normalized_activations(x, mu, prec, logdet_cov, alive):
+    """``N_i(x)``, ``(B, M)``, rows summing to one."""
+    return torch.softmax(log_gaussian(x, mu, prec, logdet_cov, alive), dim=-1)
+
+
+def unit_outputs(x, w):
+    """``q_i(x) = W~_i x~``: x ``(B, N)``, w ``(M, D, N + 1)`` -> ``(B, M, D)``."""
+    return torch.einsum("mdk,bk->bmd", w, augment(x))
+
+
+def predict(x, mu, prec, logdet_cov, w, alive):
+    """The NGnet output ``y(x)``, ``(B, D)``."""
+    act = normalized_activations(x, mu, prec, logdet_cov, alive)
+    return torch.einsum("bm,bmd->bd", act, unit_outputs(x, w))
+
+
+def log_joint(x, y, mu, prec, logdet_cov, w, sigma2, alive):
+    """``log P(x, y, i) = log(1/M) + log G_i(x) + log N(y; W~_i x~, sigma_i^2 I)``,
+    ``(B, M)``, with M the number of live units."""
+    d = y.shape[-1]
+    err = ((y[:, None, :] - unit_outputs(x, w)) ** 2).sum(-1)  # (B, M)
+    log_y = -0.5 * (d * torch.log(2 * math.pi * sigma2)[None] + err / sigma2[None])
+    m = alive.sum().clamp(min=1)
+    return log_gaussian(x, mu, prec, logdet_cov, alive) + log_y - torch.log(m.to(x.dtype))
+
+
+def posterior(x, y, mu, prec, logdet_cov, w, sigma2, alive):
+    """E-step responsibilities ``P_i = P(i | x, y)`` ``(B, M)`` and ``log P(x, y)`` ``(B,)``."""
+    lj = log_joint(x, y, mu, prec, logdet_cov, w, sigma2, alive)
+    log_px = torch.logsumexp(lj, dim=-1)
+    return torch.exp(lj - log_px[:, None]), log_px
+
+
+def grad_input(x, mu, prec, logdet_cov, w, alive):
+    """Analytic ``dy/dx`` for a scalar output (D = 1), ``(B, N)`` (the spec's 4.3):
+
+        dQ/dz = sum_i N_i(z) [ W_i^T - (q_i(z) - Q(z)) Sigma_i^-1 (z - mu_i) ]
+    """
+    act = normalized_activations(x, mu, prec, logdet_cov, alive)  # (B, M)
+    q = unit_outputs(x, w)[..., 0]  # (B, M)
+    big_q = (act * q).sum(-1, keepdim=True)
+    pd = torch.einsum("mnk,bmk->bmn", prec, x[:, None, :] - mu[None])  # Sigma^-1 (x - mu)
+    lin = w[:, 0, :-1]  # (M, N)
+    return torch.einsum("bm,bmn->bn", act, lin[None] - (q - big_q)[..., None] * pd)

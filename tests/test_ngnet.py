@@ -1,0 +1,233 @@
+"""NGnet and on-line EM against closed forms, batch statistics, direct algebra and
+autograd (Sato & Ishii 2000)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from cpgrl.ngnet import NGnet, NGnetConfig
+from cpgrl.ngnet import functional as F
+from cpgrl.ngnet import online_em
+
+D64 = torch.float64
+
+
+def stream(n, dim, seed=0, fn=None):
+    g = torch.Generator().manual_seed(seed)
+    x = torch.rand(n, dim, generator=g, dtype=D64) * 2 - 1
+    y = (fn or (lambda x: torch.sin(3 * x[:, :1])))(x)
+    return x, y
+
+
+def nmse(net, x, y):
+    with torch.no_grad():
+        return float(((net(x) - y) ** 2).mean() / y.var())
+
+
+# ---------------------------------------------------------------- eta schedules
+def test_eta_lambda_one_is_one_over_t():
+    etas = online_em.eta_sequence(200, "constant", lam=1.0)
+    assert etas == pytest.approx([1.0 / t for t in range(1, 201)], rel=1e-12)
+
+
+def test_eta_inverse_linear_is_exact():
+    a, c = 0.3, 2.0
+    etas = online_em.eta_sequence(500, "inverse_linear", a=a, c=c)
+    assert etas == pytest.approx([1.0 / (a * t + c) for t in range(1, 501)], rel=1e-12)
+
+
+def test_eta_constant_lambda_tends_to_one_minus_lambda():
+    etas = online_em.eta_sequence(20000, "constant", lam=0.999)
+    assert etas[-1] == pytest.approx(1e-3, rel=1e-6)
+    # closed form of the recursion: 1/eta(t) = sum_{k<t} lambda^k
+    assert etas[99] == pytest.approx((1 - 0.999) / (1 - 0.999**100), rel=1e-12)
+
+
+def test_annealed_schedule_reaches_its_memory():
+    etas = online_em.eta_sequence(30000, "annealed", lam=0.999, lam_start=0.9, tau=500)
+    assert etas[50] > 0.05 and etas[-1] == pytest.approx(1e-3, rel=1e-3)
+
+
+# ---------------------------------------------------------------- statistics
+def test_lambda_one_statistics_are_batch_means():
+    """One unit (P = 1), lambda = 1, no ridge: the statistics are the batch means, plus
+    the new unit's prior chi^2 I weighing 1/t."""
+    x, y = stream(300, 3)
+    cfg = NGnetConfig(max_units=1, alpha=0.0, init_width=0.5, produce_error=math.inf)
+    net = NGnet(3, 1, cfg)
+    net.update_many(x, y)
+    t = len(x)
+    xt = F.augment(x)
+    prior = torch.zeros(4, 4, dtype=D64)
+    prior[:3, :3] = 0.25 * torch.eye(3, dtype=D64)
+    torch.testing.assert_close(net.s1[0], torch.tensor(1.0, dtype=D64))
+    torch.testing.assert_close(net.mu[0], x.mean(0))
+    torch.testing.assert_close(net.c[0], xt.T @ xt / t + prior / t)
+    torch.testing.assert_close(net.b[0], (y.T @ xt) / t)
+    # W~ solves the (prior-regularised) normal equations
+    w = torch.linalg.solve(net.c[0], net.b[0].T).T
+    torch.testing.assert_close(net.w[0], w, rtol=1e-7, atol=1e-9)
+
+
+def test_recursive_inverse_equals_direct_inverse():
+    x, y = stream(400, 4, fn=lambda x: torch.cos(2 * x[:, :1]) * x[:, 1:2])
+    net = NGnet(4, 1, NGnetConfig(max_units=6, alpha=0.1, ridge_every=1, lam=0.995, init_width=0.4))
+    net.update_many(x, y)
+    live = net.alive
+    assert net.n_units >= 2
+    torch.testing.assert_close(net.l[live], torch.linalg.inv(net.c[live]), rtol=1e-6, atol=1e-6)
+    torch.testing.assert_close(net.logdet_c[live], torch.linalg.slogdet(net.c[live])[1], rtol=1e-8, atol=1e-8)
+    torch.testing.assert_close(net.w[live], net.b[live] @ torch.linalg.inv(net.c[live]), rtol=1e-6, atol=1e-6)
+
+
+def test_recursive_and_direct_solvers_agree():
+    x, y = stream(300, 2)
+    kw = dict(max_units=8, ridge_every=1, lam=0.998, init_width=0.3)
+    a, b = NGnet(2, 1, NGnetConfig(solver="recursive", **kw)), NGnet(2, 1, NGnetConfig(solver="direct", **kw))
+    a.update_many(x, y)
+    b.update_many(x, y)
+    assert a.n_units == b.n_units
+    grid = torch.linspace(-1, 1, 50, dtype=D64)[:, None].expand(50, 2).contiguous()
+    torch.testing.assert_close(a(grid), b(grid), rtol=1e-6, atol=1e-6)
+
+
+# ---------------------------------------------------------------- the module
+def trained(dim=3, n=500, **kw):
+    x, y = stream(n, dim, fn=lambda x: torch.sin(3 * x[:, :1]) + x[:, 1:2] ** 2)
+    net = NGnet(dim, 1, NGnetConfig(init_width=0.3, **kw))
+    net.update_many(x, y)
+    return net, x, y
+
+
+def test_analytic_gradient_equals_autograd():
+    net, x, _ = trained()
+    z = x[:20].clone().requires_grad_(True)
+    (auto,) = torch.autograd.grad(net(z).sum(), z)
+    torch.testing.assert_close(net.grad_input(z.detach()), auto, rtol=1e-7, atol=1e-9)
+
+
+def test_one_unit_gradient_is_its_slope():
+    net = NGnet(2, 1, NGnetConfig(max_units=1, produce_error=math.inf))
+    x, y = stream(50, 2, fn=lambda x: 2 * x[:, :1] - x[:, 1:2])
+    net.update_many(x, y)
+    torch.testing.assert_close(net.grad_input(x[:3]), net.w[0, 0, :2].expand(3, 2))
+
+
+def test_update_leaves_no_graph_and_forward_has_no_side_effect():
+    net, x, y = trained()
+    before = {k: v.clone() for k, v in net.state_dict().items()}
+    z = x[:5].clone().requires_grad_(True)
+    net(z).sum().backward()
+    for k, v in net.state_dict().items():
+        assert torch.equal(before[k], v), k
+    net.update(z[0], y[0])
+    for name, buf in net.named_buffers():
+        assert buf.grad_fn is None and not buf.requires_grad, name
+    assert list(net.parameters()) == []
+
+
+def test_state_dict_round_trip():
+    net, x, _ = trained()
+    clone = NGnet(3, 1, net.config)
+    clone.load_state_dict(net.state_dict())
+    assert torch.equal(clone(x), net(x))
+    d1, d2 = net.update(x[0], torch.ones(1)), clone.update(x[0], torch.ones(1))
+    assert d1 == d2
+
+
+def test_bad_input_raises_and_leaves_state_unchanged():
+    net, x, y = trained()
+    before = {k: v.clone() for k, v in net.state_dict().items()}
+    bad = [
+        (torch.zeros(4), torch.zeros(1), "3 entries"),
+        (torch.zeros(3), torch.zeros(2), "1 entries"),
+        (torch.tensor([0.0, math.nan, 0.0]), torch.zeros(1), "NaN or inf"),
+        (torch.zeros(3), torch.tensor([math.inf]), "NaN or inf"),
+    ]
+    for xb, yb, msg in bad:
+        with pytest.raises(ValueError, match=msg):
+            net.update(xb, yb)
+    with pytest.raises(ValueError, match="NaN or inf"):
+        net.update_many(torch.cat([x[:3], torch.full((1, 3), math.nan, dtype=D64)]), y[:4])
+    with pytest.raises(ValueError, match="last dimension 3"):
+        net(torch.zeros(2, 5))
+    for k, v in net.state_dict().items():
+        assert torch.equal(before[k], v), k
+
+
+# ---------------------------------------------------------------- production / deletion
+def test_units_are_produced_capped_and_deleted():
+    cfg = NGnetConfig(max_units=3, lam=0.99, init_width=0.1, produce_error=0.2, delete_patience=200)
+    net = NGnet(1, 1, cfg)
+    left = torch.linspace(-1, -0.5, 60, dtype=D64)[:, None]
+    net.update_many(left.repeat(5, 1), torch.zeros(300, 1, dtype=D64))
+    n0 = net.n_units
+    d = net.update(torch.tensor([0.9], dtype=D64), torch.tensor([5.0], dtype=D64))  # far and wrong
+    assert d["produced"] == 1 and net.n_units == n0 + 1 <= 3
+    far = int(torch.nonzero(net.alive & (net.mu[:, 0] > 0.8))[0])
+    deleted = 0
+    for _ in range(4):  # only the left region from now on: the far unit's <<1>> decays
+        deleted += net.update_many(left.repeat(5, 1), torch.zeros(300, 1, dtype=D64))["deleted"]
+    assert deleted >= 1 and not net.alive[far]
+    for k in range(50):  # the cap holds however many far samples arrive
+        net.update(torch.tensor([-1 + 0.04 * k], dtype=D64), torch.tensor([10.0 * (k % 2)], dtype=D64))
+        assert net.n_units <= 3
+
+
+# ---------------------------------------------------------------- regression
+def target_2d(x):
+    return torch.maximum(
+        torch.maximum(torch.exp(-10 * x[:, 0] ** 2), torch.exp(-50 * x[:, 1] ** 2)),
+        1.25 * torch.exp(-5 * (x[:, 0] ** 2 + x[:, 1] ** 2)),
+    )[:, None]
+
+
+def grid_2d():
+    g = torch.linspace(-1, 1, 41, dtype=D64)
+    return torch.stack(torch.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
+
+
+def noisy_2d(n, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    x = torch.rand(n, 2, generator=g, dtype=D64) * 2 - 1
+    return x, target_2d(x) + 0.1 * torch.randn(n, 1, generator=g, dtype=D64)
+
+
+def test_sine_to_one_percent():
+    net = NGnet(1, 1, NGnetConfig(init_width=0.1, produce_error=0.05))
+    x, y = stream(4000, 1, fn=lambda x: torch.sin(math.pi * x))
+    net.update_many(x, y)
+    grid = torch.linspace(-1, 1, 201, dtype=D64)[:, None]
+    assert nmse(net, grid, torch.sin(math.pi * grid)) < 0.01
+
+
+def test_2d_function_10k_samples():
+    """Measured (experiments/bench_ngnet.py): nMSE 0.021 after 10k samples."""
+    net = NGnet(2, 1, NGnetConfig(init_width=0.1))
+    net.update_many(*noisy_2d(10_000))
+    grid = grid_2d()
+    assert nmse(net, grid, target_2d(grid)) < 0.03
+
+
+@pytest.mark.slow
+def test_2d_function_50k_samples():
+    net = NGnet(2, 1, NGnetConfig(init_width=0.1))
+    net.update_many(*noisy_2d(50_000))
+    grid = grid_2d()
+    assert nmse(net, grid, target_2d(grid)) <= 0.03
+
+
+def test_constant_lambda_tracks_a_switching_target():
+    cfg = NGnetConfig(init_width=0.15, lam=0.995, produce_error=0.15)
+    net = NGnet(1, 1, cfg)
+    grid = torch.linspace(-1, 1, 101, dtype=D64)[:, None]
+    first, second = (lambda x: torch.sin(math.pi * x)), (lambda x: -torch.sin(math.pi * x))
+    net.update_many(*stream(3000, 1, seed=1, fn=first))
+    before = nmse(net, grid, first(grid))
+    at = nmse(net, grid, second(grid))
+    net.update_many(*stream(3000, 1, seed=2, fn=second))
+    after = nmse(net, grid, second(grid))
+    assert before < 0.02 and at > 1.0 and after < 0.02, (before, at, after)
