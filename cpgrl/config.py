@@ -14,10 +14,12 @@ from dataclasses import dataclass, field
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
+from cpgrl.algos.cpg_actor_critic import AlgoConfig
 from cpgrl.cpg.feedback import ActorConfig
 from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs.virtual import VirtualEnvConfig
 from cpgrl.gait import WalkCriterion
+from cpgrl.ngnet.critic import CriticConfig
 
 
 @dataclass
@@ -53,10 +55,56 @@ class WalkRunConfig:
     seed: int = 0
 
 
+@dataclass
+class LoggerConfig:
+    """Where per-episode scalars go: ``"csv"`` (torchrl's CSVLogger, one file per scalar
+    under ``<run>/logs``, plus ``episodes.csv``) or ``"none"`` (episodes.csv only)."""
+
+    backend: str = "csv"
+
+    def __post_init__(self):
+        if self.backend not in ("csv", "none"):
+            raise ValueError(f"logger.backend must be 'csv' or 'none', got {self.backend!r}")
+
+
+@dataclass
+class FinalEvalConfig:
+    """What is measured on the learned controller at the end of training.
+
+    Args:
+        duration_s: the long run for speed (s).
+        push_time_s: when the hip pushes start; push_impulses_ns: their impulses (N s,
+            + forward), each spread over 0.1 s, one 20 s run each.
+    """
+
+    duration_s: float = 30.0
+    push_time_s: float = 5.0
+    push_impulses_ns: list[float] = field(default_factory=lambda: [20.0, -20.0, 40.0, -40.0])
+
+
+@dataclass
+class TrainRunConfig:
+    """``experiments/train.py``: learn the feedback gains with the CPG-actor-critic."""
+
+    env: VirtualEnvConfig = field(default_factory=VirtualEnvConfig)
+    cpg: CPGConfig = field(default_factory=CPGConfig)
+    actor: ActorConfig = field(default_factory=ActorConfig)
+    critic: CriticConfig = field(default_factory=CriticConfig)
+    algo: AlgoConfig = field(default_factory=AlgoConfig)
+    criterion: WalkCriterion = field(default_factory=WalkCriterion)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    video: VideoConfig = field(default_factory=VideoConfig)
+    final_eval: FinalEvalConfig = field(default_factory=FinalEvalConfig)
+    seed: int = 0
+    resume: bool = False
+    torch_threads: int = 1
+
+
 def register_configs() -> ConfigStore:
     """Store the schemas (idempotent); the yaml files in ``conf/`` build on them."""
     cs = ConfigStore.instance()
     cs.store(name="walk_schema", node=WalkRunConfig)
+    cs.store(name="train_schema", node=TrainRunConfig)
     return cs
 
 

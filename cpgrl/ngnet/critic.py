@@ -29,10 +29,15 @@ FEATURES: dict[str, tuple] = {
     "contact": ("contact", slice(None), 1.0),
     "action_flexor": ("action", slice(0, None, 2), 5.0),
     "action": ("action", slice(None), 5.0),
+    # the exploration part of the action, u - pi(S): dQ/du identified by the noise alone
+    "action_delta_flexor": (("action", "action_mean"), slice(0, None, 2), 1.0),
+    "action_delta": (("action", "action_mean"), slice(None), 1.0),
 }
 FEATURE_OFFSETS = {"hip_z": 1.0}
 FEATURE_SIZES = {"cpg_u": 12, "cpg_v": 12, "hip_z": 1, "hip_vel": 2, "theta": 4, "dtheta": 4,
-                 "contact": 2, "action_flexor": 6, "action": 12}  # fmt: skip
+                 "contact": 2, "action_flexor": 6, "action": 12, "action_delta_flexor": 6,
+                 "action_delta": 12}  # fmt: skip
+ACTION_FEATURES = ("action_flexor", "action", "action_delta_flexor", "action_delta")
 
 
 @dataclass
@@ -40,14 +45,18 @@ class CriticConfig:
     """The Q-critic: which features, and the NGnet underneath.
 
     Args:
-        features: names from ``FEATURES``; the action block (``action_flexor``: the six
-            independent u of the structured feedback, or ``action``: all 12) must be last.
-            The default is the paper's full input, 24 + 11 + 6 = 41 dimensions.
+        features: names from ``FEATURES``; the action block must be last: ``action_flexor``
+            (the six independent u of the structured feedback), ``action`` (all 12), or
+            their exploration parts ``action_delta_flexor`` / ``action_delta`` (u - pi(S),
+            the default: u itself is a function of the state features, so a critic
+            regressing on it cannot tell u's effect from the state's, and its dQ/du is
+            biased; the noise alone identifies dQ/du). The default is the paper's full
+            input size, 24 + 11 + 6 = 41 dimensions.
         ngnet: the :class:`NGnetConfig`.
     """
 
     features: list[str] = field(
-        default_factory=lambda: ["cpg_u", "cpg_v", "hip_z", "hip_vel", "theta", "dtheta", "action_flexor"]
+        default_factory=lambda: ["cpg_u", "cpg_v", "hip_z", "hip_vel", "theta", "dtheta", "action_delta_flexor"]
     )
     ngnet: NGnetConfig = field(
         default_factory=lambda: NGnetConfig(lam=0.999, schedule="annealed", lam_start=0.99, tau=2000.0,
@@ -59,8 +68,8 @@ class CriticConfig:
         unknown = [f for f in self.features if f not in FEATURES]
         if unknown:
             raise ValueError(f"unknown critic features {unknown}; choose from {sorted(FEATURES)}")
-        if not self.features or self.features[-1] not in ("action_flexor", "action"):
-            raise ValueError("the last critic feature must be the action block ('action_flexor' or 'action')")
+        if not self.features or self.features[-1] not in ACTION_FEATURES:
+            raise ValueError(f"the last critic feature must be an action block, one of {ACTION_FEATURES}")
         if isinstance(self.ngnet, dict):
             self.ngnet = NGnetConfig(**self.ngnet)
 
@@ -78,7 +87,11 @@ def features(td: TensorDictBase, names: list[str]) -> torch.Tensor:
     cols = []
     for name in names:
         key, sel, scale = FEATURES[name]
-        cols.append((td.get(key)[..., sel] - FEATURE_OFFSETS.get(name, 0.0)) / scale)
+        if isinstance(key, tuple) and key[1] == "action_mean":  # u - pi(S)
+            value = td.get(key[0]) - td.get(key[1])
+        else:
+            value = td.get(key)
+        cols.append((value[..., sel] - FEATURE_OFFSETS.get(name, 0.0)) / scale)
     return torch.cat(cols, dim=-1)
 
 
@@ -123,8 +136,9 @@ class QCritic(nn.Module):
         keys = []
         for name in self.config.features:
             k = FEATURES[name][0]
-            if k not in keys:
-                keys.append(k)
+            for kk in (k if isinstance(k, tuple) and k[1] == "action_mean" else (k,)):
+                if kk not in keys:
+                    keys.append(kk)
         names = self.config.features
 
         class _Q(nn.Module):

@@ -1,0 +1,320 @@
+"""CPG-actor-critic (Sato, Nakamura & Ishii 2002): the two-phase episode loop.
+
+Phase 1 rolls out the virtual system with the actor fixed plus Gaussian exploration noise
+on u (TorchRL's ``env.rollout``: one episode), then runs the NGnet Q-critic's on-line EM
+over the episode in time order towards the Sarsa target ``r + gamma Q(z')`` (the critic
+does not act, so this equals updating during the rollout). Phase 2 is gradient ascent
+on ``sum_t Q(z_t)`` through u: the actor objective is a TorchRL ``LossModule``
+(:class:`CPGActorLoss`) with ``dQ/du`` from the critic and ``du/dpsi`` by autograd,
+stepped by a torch optimiser.
+
+:func:`train` returns metrics; it writes no files. Logging, progress and checkpoint I/O
+are injected (a TorchRL logger, a progress callback, a checkpoint callback).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torch import nn
+from torchrl.objectives import LossModule
+
+from cpgrl.cpg.feedback import ActorConfig, FeedbackActor, make_actor_module
+from cpgrl.cpg.network import CPGConfig
+from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
+from cpgrl.evaluate import evaluate_walk
+from cpgrl.gait import WalkCriterion
+from cpgrl.ngnet.critic import CriticConfig, QCritic, sarsa_target
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class AlgoConfig:
+    """The learner's choices (the 2002 paper leaves them open; see docs/learning.md).
+
+    Args:
+        episodes: the budget.
+        gamma: discount per RL step (0.97 per 30 ms, about 0.99 per 10 ms).
+        noise_sigma: exploration: standard deviation of the Gaussian noise on each of the
+            six flexor inputs (the extensor gets the negative, as in the feedback).
+        noise_decay, noise_min: per-episode decay of sigma, and its floor.
+        actor_lr: actor step size; optimizer: ``"sgd"`` or ``"adam"``.
+        grad_normalize: ``"mean"`` (divide the summed gradient by the trajectory length)
+            or ``"sum"`` (the paper's eq. 9 as written).
+        critic_warmup: episodes of critic learning before the actor moves.
+        eval_every: run the walk test every this many episodes, and also after any
+            episode that reaches the time limit (at most once per ``eval_min_gap``).
+        stop_on_walk: end training at the first passed walk test.
+        checkpoint_every: call the checkpoint callback every this many episodes.
+    """
+
+    episodes: int = 3000
+    gamma: float = 0.97
+    noise_sigma: float = 1.0
+    noise_decay: float = 1.0
+    noise_min: float = 0.1
+    actor_lr: float = 0.05
+    optimizer: str = "sgd"
+    grad_normalize: str = "mean"
+    critic_warmup: int = 0
+    eval_every: int = 100
+    eval_min_gap: int = 10
+    stop_on_walk: bool = False
+    checkpoint_every: int = 50
+
+    def __post_init__(self):
+        if self.optimizer not in ("sgd", "adam"):
+            raise ValueError(f"algo.optimizer must be 'sgd' or 'adam', got {self.optimizer!r}")
+        if self.grad_normalize not in ("mean", "sum"):
+            raise ValueError(f"algo.grad_normalize must be 'mean' or 'sum', got {self.grad_normalize!r}")
+        if self.episodes < 0:
+            raise ValueError("algo.episodes must be >= 0")
+
+
+class FlexorNoise(nn.Module):
+    """Adds ``kron(eps, (1, -1))``, ``eps ~ N(0, sigma^2 I_6)``, to the 12 actor outputs
+    (the extensor's noise mirrors the flexor's, as its feedback does). Owns its generator."""
+
+    def __init__(self, sigma: float, seed: int):
+        super().__init__()
+        self.sigma = float(sigma)
+        self.generator = torch.Generator().manual_seed(int(seed))
+        self.register_buffer("sign", torch.tensor([1.0, -1.0]))
+
+    def forward(self, action: torch.Tensor) -> torch.Tensor:
+        if self.sigma <= 0:
+            return action
+        eps = torch.randn(*action.shape[:-1], 6, generator=self.generator) * self.sigma
+        return action + (eps[..., :, None] * self.sign).reshape(action.shape).to(action.dtype)
+
+
+def exploration_policy(actor: FeedbackActor, noise: FlexorNoise) -> TensorDictSequential:
+    """The actor writing ``"action_mean"`` = pi(S), then the noise writing ``"action"``."""
+    return TensorDictSequential(
+        make_actor_module(actor, out_key="action_mean"),
+        TensorDictModule(noise, in_keys=["action_mean"], out_keys=["action"]),
+    )
+
+
+class CPGActorLoss(LossModule):
+    """Phase 2's objective: ``-(1/T) sum_t dQ/du(z_t) . u_psi(S_t, y_t)``.
+
+    Its gradient in psi is ``-(1/T) sum_t dQ/du . du/dpsi`` (Sato et al. 2002, eq. 9), with
+    ``dQ/du`` from the critic (held constant) and ``du/dpsi`` by autograd through the
+    actor. Reads ``"sensors"``, ``("cpg", "y")`` and the critic's features of a trajectory.
+
+    Args:
+        actor: the :class:`FeedbackActor`; critic: the :class:`QCritic`;
+        normalize: ``"mean"`` or ``"sum"`` over time.
+    """
+
+    def __init__(self, actor: FeedbackActor, critic: QCritic, normalize: str = "mean"):
+        super().__init__()
+        self.actor = actor
+        self.critic = critic
+        self.normalize = normalize
+
+    def forward(self, td: TensorDictBase) -> TensorDict:
+        z = self.critic.features(td).double()
+        with torch.no_grad():
+            g = self.critic.action_gradient(z).float()  # dQ/du in scaled units
+            q = self.critic(z)
+        u = self.actor(td["sensors"], td["cpg", "y"])
+        if self.critic.config.features[-1].endswith("flexor"):
+            u = u[..., 0::2]
+        surrogate = (g * u / self.critic.action_scale).sum(-1)
+        total = surrogate.mean() if self.normalize == "mean" else surrogate.sum()
+        return TensorDict(
+            {"loss_actor": -total, "q_mean": q.mean().float(), "dq_du_norm": g.norm(dim=-1).mean()},
+            batch_size=[],
+        )
+
+
+def critic_pass(critic: QCritic, td: TensorDictBase, z_last: torch.Tensor | None, gamma: float) -> dict:
+    """On-line EM over one episode in time order (Sarsa): target_t = r_t + gamma Q(z_{t+1}),
+    or r_t at a terminal step. ``z_last`` is the input after the final step (None when the
+    episode ended terminal). Returns the mean |TD error| and unit counts."""
+    z = critic.features(td).double()
+    r = td["next", "reward"].double()
+    term = td["next", "terminated"]
+    errs, produced, deleted = [], 0, 0
+    for t in range(len(z)):
+        nxt = z[t + 1] if t + 1 < len(z) else z_last
+        with torch.no_grad():
+            q_next = critic(nxt[None])[0] if nxt is not None else torch.zeros(1, dtype=z.dtype)
+            target = sarsa_target(r[t], q_next, term[t], gamma)
+            errs.append(float(target - critic(z[t][None])[0]))
+        d = critic.net.update(z[t], target)
+        produced += d["produced"]
+        deleted += d["deleted"]
+    return {"td_error": float(np.mean(np.abs(errs))) if errs else float("nan"),
+            "units": critic.net.n_units, "produced": produced, "deleted": deleted}  # fmt: skip
+
+
+@dataclass
+class TrainState:
+    """Everything a run needs to continue exactly where it stopped."""
+
+    actor: FeedbackActor
+    critic: QCritic
+    optimizer: torch.optim.Optimizer
+    noise: FlexorNoise
+    env: VirtualBipedEnv
+    episode: int = 0
+    history: list = dataclasses.field(default_factory=list)
+    first_walk: int | None = None
+    last_eval: int = -(10**9)
+
+    def state_dict(self) -> dict:
+        return {
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "noise_generator": self.noise.generator.get_state(),
+            "noise_sigma": self.noise.sigma,
+            "env_rng": self.env._rng.bit_generator.state,
+            "torch_rng": torch.get_rng_state(),
+            "episode": self.episode,
+            "history": self.history,
+            "first_walk": self.first_walk,
+            "last_eval": self.last_eval,
+        }
+
+    def load_state_dict(self, sd: dict) -> None:
+        self.actor.load_state_dict(sd["actor"])
+        self.critic.load_state_dict(sd["critic"])
+        self.optimizer.load_state_dict(sd["optimizer"])
+        self.noise.generator.set_state(sd["noise_generator"])
+        self.noise.sigma = sd["noise_sigma"]
+        self.env._rng.bit_generator.state = sd["env_rng"]
+        torch.set_rng_state(sd["torch_rng"])
+        self.episode = sd["episode"]
+        self.history = list(sd["history"])
+        self.first_walk = sd["first_walk"]
+        self.last_eval = sd["last_eval"]
+
+
+def build(env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, actor_cfg: ActorConfig,
+          critic_cfg: CriticConfig, algo: AlgoConfig, seed: int) -> TrainState:  # fmt: skip
+    """Construct a fresh run: env, actor, critic, optimiser, noise (all seeded)."""
+    torch.manual_seed(seed)
+    env = VirtualBipedEnv(env_cfg, cpg_cfg, seed=seed)
+    actor = FeedbackActor(actor_cfg)
+    critic = QCritic(critic_cfg)
+    params = [p for p in actor.parameters() if p.requires_grad]
+    opt_cls = torch.optim.SGD if algo.optimizer == "sgd" else torch.optim.Adam
+    optimizer = opt_cls(params, lr=algo.actor_lr)
+    noise = FlexorNoise(algo.noise_sigma, seed=10_007 * seed + 1)
+    return TrainState(actor, critic, optimizer, noise, env)
+
+
+def train(
+    state: TrainState,
+    algo: AlgoConfig,
+    cpg_cfg: CPGConfig,
+    criterion: WalkCriterion | None = None,
+    logger=None,
+    progress: Callable[[dict], None] | None = None,
+    checkpoint: Callable[[TrainState], None] | None = None,
+) -> dict:
+    """Run episodes ``state.episode .. algo.episodes - 1``.
+
+    Args:
+        state: from :func:`build` (or resumed with ``state.load_state_dict``).
+        algo: :class:`AlgoConfig`; cpg_cfg: the basic CPG (for the walk tests).
+        criterion: the walk criterion.
+        logger: a TorchRL logger (``log_scalar(name, value, step)``), optional.
+        progress: called with each episode's metrics.
+        checkpoint: called with the state every ``algo.checkpoint_every`` episodes and at
+            the end.
+
+    Returns:
+        ``{"walked", "episodes_to_walk", "episodes", "final_gains", "history"}``.
+    """
+    criterion = criterion or WalkCriterion()
+    env, actor, critic = state.env, state.actor, state.critic
+    loss_fn = CPGActorLoss(actor, critic, algo.grad_normalize)
+    policy = exploration_policy(actor, state.noise)
+    max_steps = env.config.max_steps
+    while state.episode < algo.episodes:
+        ep = state.episode
+        t0 = time.perf_counter()
+        # --- phase 1: roll out one episode with the actor fixed, plus exploration noise
+        with torch.no_grad():
+            td = env.rollout(max_steps, policy=policy)
+        last = td[-1]["next"]
+        z_last = None
+        if not bool(last["terminated"]):
+            with torch.no_grad():
+                nxt = policy(last.clone())
+            z_last = critic.features(nxt).double()
+        # critic: on-line EM over the episode in time order
+        cstats = critic_pass(critic, td, z_last, algo.gamma)
+        # --- phase 2: actor step on the saved trajectory
+        lstats = {"q_mean": float("nan"), "dq_du_norm": float("nan")}
+        if ep >= algo.critic_warmup:
+            losses = loss_fn(td)
+            state.optimizer.zero_grad()
+            losses["loss_actor"].backward()
+            state.optimizer.step()
+            actor.clip_()
+            lstats = {k: float(losses[k]) for k in ("q_mean", "dq_du_norm")}
+        state.noise.sigma = max(algo.noise_min, state.noise.sigma * algo.noise_decay)
+        # --- metrics
+        hip_x = td["next", "hip_pos"][:, 0]
+        length = float(td["next", "time"][-1])
+        m = {
+            "episode": ep,
+            "return": float(td["next", "reward"].sum()),
+            "distance_m": float(hip_x[-1] - td["hip_pos"][0, 0]),
+            "episode_length_s": length,
+            "fell": bool(last["terminated"]),
+            **cstats,
+            **lstats,
+            "noise_sigma": state.noise.sigma,
+            **{f"a{i + 1}": float(g) for i, g in enumerate(actor.gains.detach())},
+        }
+        survived = not m["fell"]
+        due = (ep + 1) % algo.eval_every == 0
+        if due or (survived and ep - state.last_eval >= algo.eval_min_gap):
+            ev = evaluate_walk(env.config, cpg_cfg, actor, criterion)
+            state.last_eval = ep
+            m.update(eval_walks=ev["walks"], eval_distance_m=ev["distance_m"],
+                     eval_speed_mps=ev["mean_speed_mps"], eval_time_s=ev["time_survived_s"])  # fmt: skip
+            if ev["walks"] and state.first_walk is None:
+                state.first_walk = ep + 1  # episodes of learning before the passed test
+                log.info("walks after %d episodes: gains %s", ep + 1, actor.gains.tolist())
+        m["wall_s"] = time.perf_counter() - t0
+        state.history.append(m)
+        state.episode = ep + 1
+        if logger is not None:
+            for k, v in m.items():
+                if isinstance(v, (int, float, bool)) and k != "episode" and v is not None:
+                    fv = float(v)
+                    if math.isfinite(fv):
+                        logger.log_scalar(k, fv, step=ep)
+        if progress is not None:
+            progress(m)
+        if checkpoint is not None and state.episode % algo.checkpoint_every == 0:
+            checkpoint(state)
+        if algo.stop_on_walk and state.first_walk is not None:
+            break
+    if checkpoint is not None:
+        checkpoint(state)
+    return {
+        "walked": state.first_walk is not None,
+        "episodes_to_walk": state.first_walk,
+        "episodes": state.episode,
+        "final_gains": [float(g) for g in actor.gains.detach()],
+        "history": state.history,
+    }

@@ -1,0 +1,145 @@
+"""The learner: the actor step's sign and size, the critic's TD error, exact resume."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from cpgrl.algos.cpg_actor_critic import (
+    AlgoConfig,
+    CPGActorLoss,
+    FlexorNoise,
+    build,
+    critic_pass,
+    exploration_policy,
+    train,
+)
+from cpgrl.cpg.feedback import ActorConfig, FeedbackActor
+from cpgrl.cpg.network import CPGConfig
+from cpgrl.envs.virtual import VirtualEnvConfig
+from cpgrl.ngnet import NGnetConfig
+from cpgrl.ngnet.critic import CriticConfig, QCritic, features, sarsa_target
+
+REDUCED = ["hip_z", "hip_vel", "theta", "dtheta", "contact", "action_flexor"]
+REDUCED_DELTA = [*REDUCED[:-1], "action_delta_flexor"]
+
+
+def one_unit_critic(slope: float) -> QCritic:
+    """Q(z) = slope * sum(u_flex scaled): a hand-made critic that rewards larger u."""
+    critic = QCritic(CriticConfig(features=REDUCED, ngnet=NGnetConfig(max_units=1)))
+    net = critic.net
+    net.alive[0] = True
+    net.w[0, 0, -7:-1] = slope  # the six action inputs, before the bias column
+    net.s1[0] = 1.0
+    return critic
+
+
+def fake_batch(t=7, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    r = lambda *s: torch.randn(*s, generator=g)  # noqa: E731
+    return TensorDict({
+        "sensors": r(t, 8), ("cpg", "y"): r(t, 12).abs(), "hip_pos": r(t, 2), "hip_vel": r(t, 2),
+        "theta": r(t, 4), "dtheta": r(t, 4), "contact": (r(t, 2) > 0).float(), "action": r(t, 12),
+    }, [t])  # fmt: skip
+
+
+@pytest.mark.parametrize("slope", [1.0, -1.0])
+def test_actor_step_follows_dq_du(slope):
+    """A Q that rewards a larger u gets u pushed up (and a Q that punishes it, down)."""
+    critic = one_unit_critic(slope)
+    actor = FeedbackActor(ActorConfig(preset="random_small", seed=1))
+    td = fake_batch()
+    before = actor(td["sensors"], td["cpg", "y"])[..., 0::2].sum().item()
+    loss = CPGActorLoss(actor, critic)
+    out = loss(td)
+    # the gradient is -(1/T) sum_t dQ/du . du/da, with dQ/du = slope in scaled units
+    (grad,) = torch.autograd.grad(out["loss_actor"], actor.gains)
+    basis = actor.basis[:, 0::2, :]  # (8 gains, 6 flexors, 8 sensors)
+    want = -slope / 5.0 * torch.einsum("gis,ts->g", basis, td["sensors"]) / len(td)
+    torch.testing.assert_close(grad, want)
+    opt = torch.optim.SGD(actor.parameters(), lr=0.1)
+    opt.zero_grad()
+    loss(td)["loss_actor"].backward()
+    opt.step()
+    after = actor(td["sensors"], td["cpg", "y"])[..., 0::2].sum().item()
+    assert (after - before) * slope > 0
+
+
+def test_sarsa_target():
+    r, q = torch.tensor([1.0, 1.0]), torch.tensor([2.0, 2.0])
+    term = torch.tensor([False, True])
+    assert sarsa_target(r, q, term, 0.5).tolist() == [2.0, 1.0]
+
+
+def test_critic_features_scale_and_order():
+    td = fake_batch(3)
+    z = features(td, REDUCED)
+    assert z.shape == (3, 19)
+    torch.testing.assert_close(z[:, 0], (td["hip_pos"][:, 1] - 1.0) / 0.05)
+    torch.testing.assert_close(z[:, -6:], td["action"][:, 0::2] / 5.0)
+
+
+def test_noise_mirrors_flexor_and_extensor():
+    noise = FlexorNoise(0.5, seed=0)
+    out = noise(torch.zeros(4, 12))
+    torch.testing.assert_close(out[:, 0::2], -out[:, 1::2])
+    assert out.std() > 0.2
+
+
+def test_critic_td_error_falls_with_a_fixed_actor():
+    """Taga's gains, the actor held fixed: the critic's TD error falls as it learns
+    (measured: 0.09 in the first episodes, 0.035 after 25)."""
+    algo = AlgoConfig(episodes=0, noise_sigma=0.3, gamma=0.9)
+    critic_cfg = CriticConfig(features=REDUCED_DELTA)
+    state = build(VirtualEnvConfig(episode_s=2.0), CPGConfig(), ActorConfig(preset="taga"), critic_cfg, algo, seed=0)
+    policy = exploration_policy(state.actor, state.noise)
+    errs = []
+    for _ in range(25):
+        with torch.no_grad():
+            td = state.env.rollout(1000, policy=policy)
+        errs.append(critic_pass(state.critic, td, None, algo.gamma)["td_error"])
+    first, last = sum(errs[:3]) / 3, sum(errs[-3:]) / 3
+    assert last < 0.6 * first, errs
+
+
+def small_run(tmp_episodes, seed=0):
+    algo = AlgoConfig(episodes=tmp_episodes, optimizer="adam", actor_lr=0.05, eval_every=4, eval_min_gap=100)
+    env = VirtualEnvConfig(episode_s=1.0)
+    state = build(env, CPGConfig(), ActorConfig(seed=seed), CriticConfig(features=REDUCED_DELTA), algo, seed)
+    return state, algo
+
+
+def strip(history):
+    return [{k: v for k, v in m.items() if k != "wall_s"} for m in history]
+
+
+def test_resume_reproduces_the_uninterrupted_run():
+    from cpgrl.gait import WalkCriterion
+
+    crit = WalkCriterion(duration_s=1.0, window_s=0.5, min_touchdowns=0)
+    full, algo = small_run(6)
+    whole = train(full, algo, CPGConfig(), crit)
+    part, algo3 = small_run(6)
+    algo3.episodes = 3
+    train(part, algo3, CPGConfig(), crit)
+    saved = part.state_dict()
+    resumed, algo6 = small_run(6, seed=0)
+    torch.manual_seed(123)  # the checkpoint, not the process, must fix the randomness
+    resumed.load_state_dict(saved)
+    out = train(resumed, algo6, CPGConfig(), crit)
+    assert [m["episode"] for m in out["history"]] == list(range(6))
+    assert strip(out["history"]) == strip(whole["history"])
+    assert out["final_gains"] == whole["final_gains"]
+
+
+def test_gains_stay_in_the_box():
+    state, algo = small_run(3)
+    algo.actor_lr = 100.0
+    algo.optimizer = "sgd"
+    state.actor.config.gain_box = 0.7
+    out = train(state, algo, CPGConfig())
+    assert max(abs(g) for g in out["final_gains"]) <= 0.7 + 1e-6
+    assert all(math.isfinite(g) for g in out["final_gains"])
