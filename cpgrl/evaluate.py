@@ -53,8 +53,13 @@ def rollout_controller(
         start = env.reset()
         if every is not None:
             frames.append(env.render(0, width=frame_size[0], height=frame_size[1]))
-        td = env.rollout(cfg.max_steps, policy=policy, tensordict=start, auto_reset=False,
-                         callback=grab if every is not None else None)
+        td = env.rollout(
+            cfg.max_steps,
+            policy=policy,
+            tensordict=start,
+            auto_reset=False,
+            callback=grab if every is not None else None,
+        )
     out = {}
     for key in TRAJ_KEYS:
         name = "_".join(key) if isinstance(key, tuple) else key
@@ -93,4 +98,6 @@ def evaluate_walk(
     condition without exploration noise; returns :func:`trajectory_metrics`."""
     criterion = criterion or WalkCriterion()
     cfg = dataclasses.replace(env_config, init_noise=0.0)
-    return trajectory_metrics(rollout_controller(cfg, cpg_config, actor, criterion.duration_s), criterion)
+    return trajectory_metrics(
+        rollout_controller(cfg, cpg_config, actor, criterion.duration_s), criterion
+    )

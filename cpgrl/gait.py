@@ -40,7 +40,9 @@ def touchdown_indices(contact: np.ndarray) -> np.ndarray:
     return np.flatnonzero(~c[:-1] & c[1:]) + 1
 
 
-def gait_metrics(t, hip_x, hip_z, theta, contact, fell: bool, window_s: float | None = None) -> dict:
+def gait_metrics(
+    t, hip_x, hip_z, theta, contact, fell: bool, window_s: float | None = None
+) -> dict:
     """Gait measures of one trajectory.
 
     Args:
@@ -103,7 +105,9 @@ def walks(metrics: dict, criterion: WalkCriterion | None = None) -> tuple[bool, 
     if not (c.min_speed <= v <= c.max_speed):
         why.append(f"speed {v:.3f} m/s outside [{c.min_speed}, {c.max_speed}]")
     if metrics["max_abs_thigh_rad"] > c.max_thigh_rad:
-        why.append(f"a thigh reached {math.degrees(metrics['max_abs_thigh_rad']):.0f} deg from vertical")
+        why.append(
+            f"a thigh reached {math.degrees(metrics['max_abs_thigh_rad']):.0f} deg from vertical"
+        )
     for side in ("r", "l"):
         n = metrics[f"touchdowns_{side}"]
         if n < c.min_touchdowns:

@@ -19,8 +19,7 @@ import time
 
 import torch
 
-from cpgrl.ngnet import NGnet, NGnetConfig
-from cpgrl.ngnet import online_em
+from cpgrl.ngnet import NGnet, NGnetConfig, online_em
 
 
 def target(x):

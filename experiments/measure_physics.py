@@ -15,12 +15,10 @@ import argparse
 import time
 from pathlib import Path
 
-import numpy as np
-
 from cpgrl.cpg.feedback import ActorConfig, FeedbackActor
 from cpgrl.cpg.network import CPGConfig
-from cpgrl.envs.biped_physics import BipedPhysics, PhysicsConfig
-from cpgrl.envs.reference import load_reference, max_deviation, torques_from_outputs
+from cpgrl.envs.biped_physics import PhysicsConfig
+from cpgrl.envs.reference import load_reference, max_deviation, replay_open_loop
 from cpgrl.envs.virtual import VirtualEnvConfig
 from cpgrl.evaluate import rollout_controller, trajectory_metrics
 
@@ -31,22 +29,15 @@ SPEEDS = {5.0: 1.24, 5.5: 1.32, 6.0: 1.38}
 
 
 def open_loop(ref, dt, until=0.3):
-    phys = BipedPhysics(PhysicsConfig(dt=dt))
-    tau = torques_from_outputs(np.maximum(ref["u"], 0.0))
-    tau[:, 4:] *= ref["contact"]
-    ts, qs = [], []
-    for k in range(int(round(until / dt)) + 1):
-        ts.append(k * dt)
-        qs.append(phys.observe()[:6].copy())
-        phys.step([np.interp(k * dt, ref["t"], tau[:, j]) for j in range(6)], gate_ankle=False)
-    qs = np.array(qs)
-    return max_deviation(ts, {n: qs[:, i] for i, n in enumerate(Q)}, ref, until)
+    return replay_open_loop(ref, PhysicsConfig(dt=dt), until)
 
 
 def closed_loop(ref, dt, n_substeps, seconds, u0=5.5):
     env = VirtualEnvConfig(physics=PhysicsConfig(dt=dt), n_substeps=n_substeps)
     t0 = time.perf_counter()
-    traj = rollout_controller(env, CPGConfig(u0=u0), FeedbackActor(ActorConfig(preset="taga")), seconds)
+    traj = rollout_controller(
+        env, CPGConfig(u0=u0), FeedbackActor(ActorConfig(preset="taga")), seconds
+    )
     wall = time.perf_counter() - t0
     vals = {"hip_x": traj["hip_pos"][:, 0], **{n: traj["theta"][:, i] for i, n in enumerate(Q[2:])}}
     return max_deviation(traj["time"], vals, ref, 1.0), trajectory_metrics(traj), seconds / wall
@@ -74,27 +65,37 @@ def main():
     for dt in dts:
         d = open_loop(ref, dt)
         ang = max(d[n] for n in Q[2:])
-        print(f"| {dt * 1e3:g} ms | {d['hip_x'] * 1e3:.2f} | {d['hip_z'] * 1e3:.2f} | {ang * 1e3:.1f} |")
+        print(
+            f"| {dt * 1e3:g} ms | {d['hip_x'] * 1e3:.2f} | {d['hip_z'] * 1e3:.2f} | {ang * 1e3:.1f} |"
+        )
     print()
-    print("| physics dt | hip x 0-1 s (mm) | angles 0-1 s (mrad) | 10 s: walks | speed | stride | length | sim s / wall s |")
+    print(
+        "| physics dt | hip x 0-1 s (mm) | angles 0-1 s (mrad) | 10 s: walks | speed | stride | length | sim s / wall s |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for dt in dts:
         d, m, rate = closed_loop(ref, dt, 1, 10.0)
         ang = max(d[n] for n in Q[2:])
-        print(f"| {dt * 1e3:g} ms | {d['hip_x'] * 1e3:.2f} | {ang * 1e3:.1f} | {not m['fell']} | "
-              f"{m['mean_speed_mps']:.4f} | {m['stride_period_s']:.4f} | {m['stride_length_m']:.4f} | {rate:.1f} |")
+        print(
+            f"| {dt * 1e3:g} ms | {d['hip_x'] * 1e3:.2f} | {ang * 1e3:.1f} | {not m['fell']} | "
+            f"{m['mean_speed_mps']:.4f} | {m['stride_period_s']:.4f} | {m['stride_length_m']:.4f} | {rate:.1f} |"
+        )
     print()
     intervals = [1, 10, 20, 30, 40] if args.quick else [1, 5, 10, 15, 20, 25, 30, 35, 40, 50]
     seconds = 10.0 if args.quick else 20.0
-    print(f"| control interval | hip x 0-1 s (mm) | angles 0-1 s (mrad) | u0 | walks {seconds:g} s | speed | stride | length | hip z | holds |")
+    print(
+        f"| control interval | hip x 0-1 s (mm) | angles 0-1 s (mrad) | u0 | walks {seconds:g} s | speed | stride | length | hip z | holds |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|")
     for ms in intervals:
         for u0 in (5.0, 5.5, 6.0):
             d, m, _ = closed_loop(ref, 1e-3, ms, seconds, u0)
             ang = max(d[n] for n in Q[2:])
-            print(f"| {ms} ms | {d['hip_x'] * 1e3:.1f} | {ang * 1e3:.0f} | {u0} | {m['walks']} | "
-                  f"{m['mean_speed_mps']:.4f} | {m['stride_period_s']:.4f} | {m['stride_length_m']:.4f} | "
-                  f"{m['hip_height_min_m']:.3f}-{m['hip_height_max_m']:.3f} | {ok(m, u0)} |")
+            print(
+                f"| {ms} ms | {d['hip_x'] * 1e3:.1f} | {ang * 1e3:.0f} | {u0} | {m['walks']} | "
+                f"{m['mean_speed_mps']:.4f} | {m['stride_period_s']:.4f} | {m['stride_length_m']:.4f} | "
+                f"{m['hip_height_min_m']:.3f}-{m['hip_height_max_m']:.3f} | {ok(m, u0)} |"
+            )
 
 
 if __name__ == "__main__":

@@ -59,7 +59,11 @@ def truncate_scalar_logs(folder: Path, next_step: int) -> None:
     """Drop rows at or after ``next_step`` from torchrl's CSV scalars (an interrupted
     run may have logged episodes past its last checkpoint)."""
     for f in folder.rglob("*.csv"):
-        keep = [line for line in f.read_text().splitlines() if line and int(float(line.split(",")[0])) < next_step]
+        keep = [
+            line
+            for line in f.read_text().splitlines()
+            if line and int(float(line.split(",")[0])) < next_step
+        ]
         f.write_text("".join(x + "\n" for x in keep))
 
 
@@ -73,10 +77,14 @@ def save_checkpoint(path: Path, state, cfg_yaml: str) -> None:
 def final_evaluation(cfg: TrainRunConfig, actor: FeedbackActor) -> dict:
     """The learned gait: speed over a long run and survival of hip pushes."""
     env = dataclasses.replace(cfg.env, init_noise=0.0)
-    long = trajectory_metrics(rollout_controller(env, cfg.cpg, actor, cfg.final_eval.duration_s), cfg.criterion)
+    long = trajectory_metrics(
+        rollout_controller(env, cfg.cpg, actor, cfg.final_eval.duration_s), cfg.criterion
+    )
     pushes = {}
     for impulse in cfg.final_eval.push_impulses_ns:
-        pushed = dataclasses.replace(env, push_time_s=cfg.final_eval.push_time_s, push_impulse_ns=impulse)
+        pushed = dataclasses.replace(
+            env, push_time_s=cfg.final_eval.push_time_s, push_impulse_ns=impulse
+        )
         m = evaluate_walk(pushed, cfg.cpg, actor, cfg.criterion)
         pushes[f"{impulse:+g}Ns"] = {"survived": not m["fell"], "time_s": m["time_survived_s"]}
     return {
@@ -123,7 +131,9 @@ def main(dcfg: DictConfig) -> None:
         writer.writerow(m)
         episodes_file.flush()
         gains = " ".join(f"{m[f'a{i}']:+.2f}" for i in range(1, 9))
-        bar.set_postfix_str(f"R={m['return']:.2f} d={m['distance_m']:.2f}m T={m['episode_length_s']:.2f}s a=[{gains}]")
+        bar.set_postfix_str(
+            f"R={m['return']:.2f} d={m['distance_m']:.2f}m T={m['episode_length_s']:.2f}s a=[{gains}]"
+        )
         bar.update(1)
 
     result = train(state, cfg.algo, cfg.cpg, cfg.criterion, logger=logger, progress=progress,
@@ -132,7 +142,9 @@ def main(dcfg: DictConfig) -> None:
     episodes_file.close()
 
     # --- evaluate and save
-    learning_curves(read_episodes(out / "episodes.csv"), out / "learning_curves.png", result["episodes_to_walk"])
+    learning_curves(
+        read_episodes(out / "episodes.csv"), out / "learning_curves.png", result["episodes_to_walk"]
+    )
     learned = out / "learned"
     learned.mkdir(exist_ok=True)
     walk_cfg = WalkRunConfig(env=cfg.env, cpg=cfg.cpg, actor=ActorConfig(gains=result["final_gains"]),

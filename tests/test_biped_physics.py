@@ -16,27 +16,8 @@ from cpgrl.envs.biped_physics import (
     BipedPhysics,
     PhysicsConfig,
 )
-from cpgrl.envs.reference import max_deviation, torques_from_outputs
-
-Q_NAMES = ["hip_x", "hip_z", "theta_thigh_r", "theta_thigh_l", "theta_shank_r", "theta_shank_l"]
-
-
-def replay(ref, config: PhysicsConfig, until_s: float):
-    """Replay the reference's joint torques open loop (torque table on the CSV's u, ankles
-    gated by the CSV's contacts); returns the max deviation of q from the reference."""
-    phys = BipedPhysics(config)
-    tau_ref = torques_from_outputs(np.maximum(ref["u"], 0.0))
-    tau_ref[:, 4:] *= ref["contact"]
-    n = int(round(until_s / config.dt))
-    ts, qs = [], []
-    for k in range(n + 1):
-        t = k * config.dt
-        ts.append(t)
-        qs.append(phys.observe()[:6].copy())
-        tau = [np.interp(t, ref["t"], tau_ref[:, j]) for j in range(6)]
-        phys.step(tau, gate_ankle=False)
-    qs = np.array(qs)
-    return max_deviation(ts, {n: qs[:, i] for i, n in enumerate(Q_NAMES)}, ref, until_s)
+from cpgrl.envs.reference import Q_NAMES
+from cpgrl.envs.reference import replay_open_loop as replay
 
 
 def test_initial_condition_matches_spec(reference):

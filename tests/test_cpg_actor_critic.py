@@ -94,7 +94,14 @@ def test_critic_td_error_falls_with_a_fixed_actor():
     (measured: 0.09 in the first episodes, 0.035 after 25)."""
     algo = AlgoConfig(episodes=0, noise_sigma=0.3, gamma=0.9)
     critic_cfg = CriticConfig(features=REDUCED_DELTA)
-    state = build(VirtualEnvConfig(episode_s=2.0), CPGConfig(), ActorConfig(preset="taga"), critic_cfg, algo, seed=0)
+    state = build(
+        VirtualEnvConfig(episode_s=2.0),
+        CPGConfig(),
+        ActorConfig(preset="taga"),
+        critic_cfg,
+        algo,
+        seed=0,
+    )
     policy = exploration_policy(state.actor, state.noise)
     errs = []
     for _ in range(25):
@@ -106,9 +113,13 @@ def test_critic_td_error_falls_with_a_fixed_actor():
 
 
 def small_run(tmp_episodes, seed=0):
-    algo = AlgoConfig(episodes=tmp_episodes, optimizer="adam", actor_lr=0.05, eval_every=4, eval_min_gap=100)
+    algo = AlgoConfig(
+        episodes=tmp_episodes, optimizer="adam", actor_lr=0.05, eval_every=4, eval_min_gap=100
+    )
     env = VirtualEnvConfig(episode_s=1.0)
-    state = build(env, CPGConfig(), ActorConfig(seed=seed), CriticConfig(features=REDUCED_DELTA), algo, seed)
+    state = build(
+        env, CPGConfig(), ActorConfig(seed=seed), CriticConfig(features=REDUCED_DELTA), algo, seed
+    )
     return state, algo
 
 

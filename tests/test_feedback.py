@@ -20,7 +20,16 @@ def test_presets():
     c = initial_gains(ActorConfig(preset="random_small", seed=4, random_scale=0.5))
     assert torch.equal(a, b) and not torch.equal(a, c)
     assert a.abs().max() <= 0.5 and a.abs().min() > 0
-    assert initial_gains(ActorConfig(gains=[1, 2, 3, 4, 5, 6, 7, 8])).tolist() == [1, 2, 3, 4, 5, 6, 7, 8]
+    assert initial_gains(ActorConfig(gains=[1, 2, 3, 4, 5, 6, 7, 8])).tolist() == [
+        1,
+        2,
+        3,
+        4,
+        5,
+        6,
+        7,
+        8,
+    ]
 
 
 def test_actor_output_is_feedback_plus_w_act():
@@ -28,9 +37,12 @@ def test_actor_output_is_feedback_plus_w_act():
     with torch.no_grad():
         actor.w_act.copy_(torch.randn(12, 12, generator=torch.Generator().manual_seed(0)))
     s, y = torch.randn(5, 8), torch.rand(5, 12)
-    want = torch.as_tensor(
-        matsuoka.structured_feedback(s.double().numpy(), matsuoka.np.array(matsuoka.TAGA_GAINS))
-    ).float() + y @ actor.w_act.T
+    want = (
+        torch.as_tensor(
+            matsuoka.structured_feedback(s.double().numpy(), matsuoka.np.array(matsuoka.TAGA_GAINS))
+        ).float()
+        + y @ actor.w_act.T
+    )
     torch.testing.assert_close(actor(s, y), want, rtol=1e-5, atol=1e-5)
     # du/da by autograd equals the basis contracted with S (u is linear in a)
     out = actor(s[:1], y[:1])

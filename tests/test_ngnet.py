@@ -8,9 +8,8 @@ import math
 import pytest
 import torch
 
-from cpgrl.ngnet import NGnet, NGnetConfig
+from cpgrl.ngnet import NGnet, NGnetConfig, online_em
 from cpgrl.ngnet import functional as F
-from cpgrl.ngnet import online_em
 
 D64 = torch.float64
 
@@ -79,14 +78,21 @@ def test_recursive_inverse_equals_direct_inverse():
     live = net.alive
     assert net.n_units >= 2
     torch.testing.assert_close(net.l[live], torch.linalg.inv(net.c[live]), rtol=1e-6, atol=1e-6)
-    torch.testing.assert_close(net.logdet_c[live], torch.linalg.slogdet(net.c[live])[1], rtol=1e-8, atol=1e-8)
-    torch.testing.assert_close(net.w[live], net.b[live] @ torch.linalg.inv(net.c[live]), rtol=1e-6, atol=1e-6)
+    torch.testing.assert_close(
+        net.logdet_c[live], torch.linalg.slogdet(net.c[live])[1], rtol=1e-8, atol=1e-8
+    )
+    torch.testing.assert_close(
+        net.w[live], net.b[live] @ torch.linalg.inv(net.c[live]), rtol=1e-6, atol=1e-6
+    )
 
 
 def test_recursive_and_direct_solvers_agree():
     x, y = stream(300, 2)
     kw = dict(max_units=8, ridge_every=1, lam=0.998, init_width=0.3)
-    a, b = NGnet(2, 1, NGnetConfig(solver="recursive", **kw)), NGnet(2, 1, NGnetConfig(solver="direct", **kw))
+    a, b = (
+        NGnet(2, 1, NGnetConfig(solver="recursive", **kw)),
+        NGnet(2, 1, NGnetConfig(solver="direct", **kw)),
+    )
     a.update_many(x, y)
     b.update_many(x, y)
     assert a.n_units == b.n_units
@@ -173,7 +179,9 @@ def test_units_are_produced_capped_and_deleted():
         deleted += net.update_many(left.repeat(5, 1), torch.zeros(300, 1, dtype=D64))["deleted"]
     assert deleted >= 1 and not net.alive[far]
     for k in range(50):  # the cap holds however many far samples arrive
-        net.update(torch.tensor([-1 + 0.04 * k], dtype=D64), torch.tensor([10.0 * (k % 2)], dtype=D64))
+        net.update(
+            torch.tensor([-1 + 0.04 * k], dtype=D64), torch.tensor([10.0 * (k % 2)], dtype=D64)
+        )
         assert net.n_units <= 3
 
 

@@ -30,7 +30,13 @@ def test_train_writes_run_folder_and_resumes(tmp_path):
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert summary["episodes"] == 4 and len(summary["final_gains"]) == 8
     assert json.loads((tmp_path / "summary.json").read_text()) == summary
-    for name in ("config.yaml", "episodes.csv", "checkpoint.pt", "learning_curves.png", "learned/gait.png"):
+    for name in (
+        "config.yaml",
+        "episodes.csv",
+        "checkpoint.pt",
+        "learning_curves.png",
+        "learned/gait.png",
+    ):
         assert (tmp_path / name).stat().st_size > 0, name
     first = rows(tmp_path / "episodes.csv")
     assert [int(r["episode"]) for r in first] == [0, 1, 2, 3]
@@ -45,7 +51,9 @@ def test_train_writes_run_folder_and_resumes(tmp_path):
 
 
 def test_multirun_over_seeds(tmp_path):
-    proc = train(["-m", "seed=0,1", *TINY, "algo.episodes=2", f"hydra.sweep.dir={tmp_path}"], timeout=600)
+    proc = train(
+        ["-m", "seed=0,1", *TINY, "algo.episodes=2", f"hydra.sweep.dir={tmp_path}"], timeout=600
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     summaries = sorted(tmp_path.glob("*/summary.json"))
     assert len(summaries) == 2

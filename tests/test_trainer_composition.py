@@ -9,7 +9,13 @@ import torch
 from torchrl.collectors import Collector
 from torchrl.trainers import Trainer
 
-from cpgrl.algos.cpg_actor_critic import AlgoConfig, CPGActorLoss, build, critic_pass, exploration_policy
+from cpgrl.algos.cpg_actor_critic import (
+    AlgoConfig,
+    CPGActorLoss,
+    build,
+    critic_pass,
+    exploration_policy,
+)
 from cpgrl.cpg.feedback import ActorConfig, initial_gains
 from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs.virtual import VirtualEnvConfig

@@ -42,13 +42,18 @@ def test_closed_loop_tracks_reference_first_second(reference):
     env = VirtualEnvConfig(n_substeps=1)
     traj = rollout_controller(env, CPGConfig(), FeedbackActor(TAGA), 1.0)
     names = ["theta_thigh_r", "theta_thigh_l", "theta_shank_r", "theta_shank_l"]
-    values = {"hip_x": traj["hip_pos"][:, 0], **{n: traj["theta"][:, i] for i, n in enumerate(names)}}
+    values = {
+        "hip_x": traj["hip_pos"][:, 0],
+        **{n: traj["theta"][:, i] for i, n in enumerate(names)},
+    }
     dev = max_deviation(traj["time"], values, reference, 1.0)
     assert dev["hip_x"] < 4e-3, dev
     assert max(dev[n] for n in names) < 0.035, dev
     # the CPG too: the neurons' states follow the reference's (u spans 19 over this
     # second; measured: mean deviation 0.027, max 0.76 at a sharp switch)
-    u_ref = np.stack([np.interp(traj["time"], reference["t"], reference["u"][:, i]) for i in range(12)], -1)
+    u_ref = np.stack(
+        [np.interp(traj["time"], reference["t"], reference["u"][:, i]) for i in range(12)], -1
+    )
     u_dev = np.abs(traj["cpg_u"] - u_ref)
     assert u_dev.mean() < 0.05 and u_dev.max() < 1.2
 
@@ -74,7 +79,9 @@ def test_tonic_drive_sets_speed(u0, speed):
 
 
 def test_zero_gains_fall_within_a_second():
-    traj = rollout_controller(VirtualEnvConfig(), CPGConfig(), FeedbackActor(ActorConfig(preset="zero")), 5.0)
+    traj = rollout_controller(
+        VirtualEnvConfig(), CPGConfig(), FeedbackActor(ActorConfig(preset="zero")), 5.0
+    )
     m = trajectory_metrics(traj)
     assert m["fell"] and m["time_survived_s"] < 1.0
 

@@ -23,7 +23,14 @@ def test_walk_writes_run_folder_and_metrics(tmp_path):
     metrics = json.loads(proc.stdout.strip().splitlines()[-1])
     # Taga's gains do not fall; 3 s is about 4 m at 1.3 m/s
     assert metrics["fell"] is False and 3.0 < metrics["distance_m"] < 5.0
-    for name in ("config.yaml", "metrics.json", "trajectory.npz", "gait.png", "timeseries.png", "walk.gif"):
+    for name in (
+        "config.yaml",
+        "metrics.json",
+        "trajectory.npz",
+        "gait.png",
+        "timeseries.png",
+        "walk.gif",
+    ):
         assert (tmp_path / name).stat().st_size > 0, name
     assert json.loads((tmp_path / "metrics.json").read_text()) == metrics
 

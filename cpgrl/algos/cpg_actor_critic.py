@@ -51,7 +51,10 @@ class AlgoConfig:
         actor_lr: actor step size; optimizer: ``"sgd"`` or ``"adam"``.
         grad_normalize: ``"mean"`` (divide the summed gradient by the trajectory length)
             or ``"sum"`` (the paper's eq. 9 as written).
+        grad_at: where dQ/du is taken, ``"executed"`` or ``"policy"`` (see CPGActorLoss).
         critic_warmup: episodes of critic learning before the actor moves.
+        episodes_per_update: average the actor gradient over this many episodes (each
+            with the critic as it was after that episode) before one optimiser step.
         eval_every: run the walk test every this many episodes, and also after any
             episode that reaches the time limit (at most once per ``eval_min_gap``).
         stop_on_walk: end training at the first passed walk test.
@@ -66,7 +69,9 @@ class AlgoConfig:
     actor_lr: float = 0.05
     optimizer: str = "sgd"
     grad_normalize: str = "mean"
+    grad_at: str = "executed"
     critic_warmup: int = 0
+    episodes_per_update: int = 1
     eval_every: int = 100
     eval_min_gap: int = 10
     stop_on_walk: bool = False
@@ -76,9 +81,15 @@ class AlgoConfig:
         if self.optimizer not in ("sgd", "adam"):
             raise ValueError(f"algo.optimizer must be 'sgd' or 'adam', got {self.optimizer!r}")
         if self.grad_normalize not in ("mean", "sum"):
-            raise ValueError(f"algo.grad_normalize must be 'mean' or 'sum', got {self.grad_normalize!r}")
+            raise ValueError(
+                f"algo.grad_normalize must be 'mean' or 'sum', got {self.grad_normalize!r}"
+            )
+        if self.grad_at not in ("executed", "policy"):
+            raise ValueError(f"algo.grad_at must be 'executed' or 'policy', got {self.grad_at!r}")
         if self.episodes < 0:
             raise ValueError("algo.episodes must be >= 0")
+        if self.episodes_per_update < 1:
+            raise ValueError("algo.episodes_per_update must be >= 1")
 
 
 class FlexorNoise(nn.Module):
@@ -115,17 +126,27 @@ class CPGActorLoss(LossModule):
 
     Args:
         actor: the :class:`FeedbackActor`; critic: the :class:`QCritic`;
-        normalize: ``"mean"`` or ``"sum"`` over time.
+        normalize: ``"mean"`` or ``"sum"`` over time;
+        grad_at: ``"executed"`` (dQ/du at the saved z, noise included: the paper's eq. 9)
+            or ``"policy"`` (at u = pi(S), the deterministic policy gradient's point;
+            needs a critic whose action block is ``u - pi(S)``).
     """
 
-    def __init__(self, actor: FeedbackActor, critic: QCritic, normalize: str = "mean"):
+    def __init__(self, actor: FeedbackActor, critic: QCritic, normalize: str = "mean",
+                 grad_at: str = "executed"):  # fmt: skip
         super().__init__()
         self.actor = actor
         self.critic = critic
         self.normalize = normalize
+        self.grad_at = grad_at
+        if grad_at == "policy" and "delta" not in critic.config.features[-1]:
+            raise ValueError("grad_at='policy' needs the critic's action block to be u - pi(S)")
 
     def forward(self, td: TensorDictBase) -> TensorDict:
         z = self.critic.features(td).double()
+        if self.grad_at == "policy":
+            z = z.clone()
+            z[:, -self.critic.config.action_dim :] = 0.0
         with torch.no_grad():
             g = self.critic.action_gradient(z).float()  # dQ/du in scaled units
             q = self.critic(z)
@@ -140,7 +161,9 @@ class CPGActorLoss(LossModule):
         )
 
 
-def critic_pass(critic: QCritic, td: TensorDictBase, z_last: torch.Tensor | None, gamma: float) -> dict:
+def critic_pass(
+    critic: QCritic, td: TensorDictBase, z_last: torch.Tensor | None, gamma: float
+) -> dict:
     """On-line EM over one episode in time order (Sarsa): target_t = r_t + gamma Q(z_{t+1}),
     or r_t at a terminal step. ``z_last`` is the input after the final step (None when the
     episode ended terminal). Returns the mean |TD error| and unit counts."""
@@ -180,6 +203,11 @@ class TrainState:
             "actor": self.actor.state_dict(),
             "critic": self.critic.state_dict(),
             "optimizer": self.optimizer.state_dict(),
+            # gradients part-way through an episodes_per_update accumulation
+            "actor_grads": {
+                n: (p.grad.clone() if p.grad is not None else None)
+                for n, p in self.actor.named_parameters()
+            },  # fmt: skip
             "noise_generator": self.noise.generator.get_state(),
             "noise_sigma": self.noise.sigma,
             "env_rng": self.env._rng.bit_generator.state,
@@ -194,6 +222,9 @@ class TrainState:
         self.actor.load_state_dict(sd["actor"])
         self.critic.load_state_dict(sd["critic"])
         self.optimizer.load_state_dict(sd["optimizer"])
+        for n, p in self.actor.named_parameters():
+            g = sd["actor_grads"].get(n)
+            p.grad = None if g is None else g.clone()
         self.noise.generator.set_state(sd["noise_generator"])
         self.noise.sigma = sd["noise_sigma"]
         self.env._rng.bit_generator.state = sd["env_rng"]
@@ -243,7 +274,7 @@ def train(
     """
     criterion = criterion or WalkCriterion()
     env, actor, critic = state.env, state.actor, state.critic
-    loss_fn = CPGActorLoss(actor, critic, algo.grad_normalize)
+    loss_fn = CPGActorLoss(actor, critic, algo.grad_normalize, algo.grad_at)
     policy = exploration_policy(actor, state.noise)
     max_steps = env.config.max_steps
     while state.episode < algo.episodes:
@@ -263,11 +294,13 @@ def train(
         # --- phase 2: actor step on the saved trajectory
         lstats = {"q_mean": float("nan"), "dq_du_norm": float("nan")}
         if ep >= algo.critic_warmup:
+            k = algo.episodes_per_update
             losses = loss_fn(td)
-            state.optimizer.zero_grad()
-            losses["loss_actor"].backward()
-            state.optimizer.step()
-            actor.clip_()
+            (losses["loss_actor"] / k).backward()  # gradients accumulate over k episodes
+            if (ep - algo.critic_warmup + 1) % k == 0:
+                state.optimizer.step()
+                state.optimizer.zero_grad()
+                actor.clip_()
             lstats = {k: float(losses[k]) for k in ("q_mean", "dq_du_norm")}
         state.noise.sigma = max(algo.noise_min, state.noise.sigma * algo.noise_decay)
         # --- metrics

@@ -52,7 +52,9 @@ class CPGConfig:
             raise ValueError(f"cpg integrator must be 'euler' or 'rk4', got {self.integrator!r}")
         unknown = [n for n in self.learnable if n not in CPG_PARAMS]
         if unknown:
-            raise ValueError(f"unknown learnable CPG parameters {unknown}; choose from {CPG_PARAMS}")
+            raise ValueError(
+                f"unknown learnable CPG parameters {unknown}; choose from {CPG_PARAMS}"
+            )
 
     def arrays(self) -> tuple:
         """``(w, tau, tau_adapt, beta, u0)`` as numpy values, the argument order of

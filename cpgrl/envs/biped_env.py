@@ -93,7 +93,9 @@ class BipedEnvConfig:
     init_noise: float = 0.0
     height_weight: float = 0.5
     speed_weight: float = 0.02
-    torque_limits: list[float] = field(default_factory=lambda: [400.0, 400.0, 150.0, 150.0, 600.0, 600.0])
+    torque_limits: list[float] = field(
+        default_factory=lambda: [400.0, 400.0, 150.0, 150.0, 600.0, 600.0]
+    )
     blowup_velocity: float = 200.0
     blowup_height: float = 5.0
     push_time_s: float | None = None
@@ -137,7 +139,9 @@ class TagaBipedEnv(EnvBase):
 
     batch_locked = True
 
-    def __init__(self, config: BipedEnvConfig | None = None, batch_size=(), seed=None, device="cpu"):
+    def __init__(
+        self, config: BipedEnvConfig | None = None, batch_size=(), seed=None, device="cpu"
+    ):
         self.config = config or BipedEnvConfig()
         batch_size = torch.Size(batch_size)
         if len(batch_size) > 1:
@@ -204,7 +208,9 @@ class TagaBipedEnv(EnvBase):
         if action is None:
             raise KeyError(f"the input tensordict has no {key!r} entry")
         if tuple(action.shape) != tuple(spec.shape):
-            raise ValueError(f"{key!r} must have shape {tuple(spec.shape)}, got {tuple(action.shape)}")
+            raise ValueError(
+                f"{key!r} must have shape {tuple(spec.shape)}, got {tuple(action.shape)}"
+            )
         a = action.detach().to("cpu", torch.float64).numpy().reshape(self.n_envs, -1)
         if not np.isfinite(a).all():
             bad = np.argwhere(~np.isfinite(a))[:4].tolist()
@@ -246,7 +252,10 @@ class TagaBipedEnv(EnvBase):
             obs = self._obs
             tau = self._torques(action, obs)
             for i, phys in live:
-                if c.push_time_s is not None and 0.0 <= phys.time - c.push_time_s < c.push_duration_s - 1e-12:
+                if (
+                    c.push_time_s is not None
+                    and 0.0 <= phys.time - c.push_time_s < c.push_duration_s - 1e-12
+                ):
                     phys.step(tau[i], hip_force=c.push_impulse_ns / c.push_duration_s)
                 else:
                     phys.step(tau[i])
@@ -279,7 +288,9 @@ class TagaBipedEnv(EnvBase):
         obs = self._obs
 
         def t(x, k):
-            return torch.as_tensor(np.asarray(x, dtype=np.float32).reshape(*bs, k), device=self.device)
+            return torch.as_tensor(
+                np.asarray(x, dtype=np.float32).reshape(*bs, k), device=self.device
+            )
 
         def b(x):
             return torch.as_tensor(np.asarray(x, dtype=bool).reshape(*bs, 1), device=self.device)

@@ -133,7 +133,9 @@ class PhysicsConfig:
         if self.knee not in ("limit", "torque"):
             raise ValueError(f"knee must be 'limit' or 'torque', got {self.knee!r}")
         if self.ground_force not in ("joint", "external"):
-            raise ValueError(f"ground_force must be 'joint' or 'external', got {self.ground_force!r}")
+            raise ValueError(
+                f"ground_force must be 'joint' or 'external', got {self.ground_force!r}"
+            )
 
 
 class BipedPhysics:
@@ -160,7 +162,9 @@ class BipedPhysics:
         self.body = p.loadURDF(
             urdf_path(), useFixedBase=True, flags=pybullet.URDF_USE_INERTIA_FROM_FILE
         )
-        names = {p.getJointInfo(self.body, j)[1].decode(): j for j in range(p.getNumJoints(self.body))}
+        names = {
+            p.getJointInfo(self.body, j)[1].decode(): j for j in range(p.getNumJoints(self.body))
+        }
         missing = [n for n in JOINT_NAMES if n not in names]
         if missing:
             raise RuntimeError(f"URDF {urdf_path()} lacks joints {missing}")
@@ -294,7 +298,10 @@ class BipedPhysics:
                 gx, gz = o[16 + 2 * leg], o[17 + 2 * leg]
                 if gx != 0.0 or gz != 0.0:
                     self._ext_force(
-                        self.body, link, (gx, 0.0, gz), (o[12 + 2 * leg], 0.0, o[13 + 2 * leg]),
+                        self.body,
+                        link,
+                        (gx, 0.0, gz),
+                        (o[12 + 2 * leg], 0.0, o[13 + 2 * leg]),
                         pybullet.WORLD_FRAME,
                     )
         self._step()
@@ -335,9 +342,7 @@ class BipedPhysics:
         x = float(self.observe()[0])
         view = p.computeViewMatrix([x, -distance, 0.7], [x, 0, 0.7], [0, 0, 1])
         proj = p.computeProjectionMatrixFOV(50, width / height, 0.1, 20)
-        img = p.getCameraImage(
-            width, height, view, proj, renderer=pybullet.ER_TINY_RENDERER
-        )[2]
+        img = p.getCameraImage(width, height, view, proj, renderer=pybullet.ER_TINY_RENDERER)[2]
         return np.asarray(img, dtype=np.uint8).reshape(height, width, 4)[..., :3]
 
     def close(self) -> None:

@@ -9,7 +9,14 @@ from pathlib import Path
 import numpy as np
 
 # Torque table (spec taga_biped.md section 2): (T^I, T^E) per joint, flexor then extensor.
-TORQUE_GAINS = ((15.0, 85.0), (15.0, 85.0), (15.0, 15.0), (15.0, 15.0), (100.0, 75.0), (100.0, 75.0))
+TORQUE_GAINS = (
+    (15.0, 85.0),
+    (15.0, 85.0),
+    (15.0, 15.0),
+    (15.0, 15.0),
+    (100.0, 75.0),
+    (100.0, 75.0),
+)
 # Neuron pair (flexor, extensor), zero-based, driving each of Tr1..Tr6.
 TORQUE_NEURONS = ((0, 1), (2, 3), (4, 5), (6, 7), (8, 9), (10, 11))
 
@@ -53,7 +60,9 @@ def load_reference(path: str | Path) -> dict[str, np.ndarray]:
     return out
 
 
-def max_deviation(t, values: dict[str, np.ndarray], ref: dict[str, np.ndarray], until_s: float) -> dict:
+def max_deviation(
+    t, values: dict[str, np.ndarray], ref: dict[str, np.ndarray], until_s: float
+) -> dict:
     """Maximum absolute deviation from the reference of each named trajectory in
     ``values`` (sampled at times ``t``; the reference is interpolated) over ``[0, until_s]``."""
     t = np.asarray(t, dtype=float)
@@ -62,3 +71,30 @@ def max_deviation(t, values: dict[str, np.ndarray], ref: dict[str, np.ndarray], 
         name: float(np.max(np.abs(np.asarray(v)[keep] - np.interp(t[keep], ref["t"], ref[name]))))
         for name, v in values.items()
     }
+
+
+Q_NAMES = ("hip_x", "hip_z", "theta_thigh_r", "theta_thigh_l", "theta_shank_r", "theta_shank_l")
+
+
+def replay_open_loop(ref: dict, config, until_s: float) -> dict:
+    """Replay the reference run's joint torques open loop on a fresh
+    :class:`~cpgrl.envs.biped_physics.BipedPhysics` (the torque table on the CSV's u,
+    ankles gated by the CSV's contacts, interpolated to the physics step).
+
+    Returns:
+        the maximum deviation of each generalized coordinate (``Q_NAMES``) over
+        ``[0, until_s]``.
+    """
+    from cpgrl.envs.biped_physics import BipedPhysics
+
+    phys = BipedPhysics(config)
+    tau_ref = torques_from_outputs(np.maximum(ref["u"], 0.0))
+    tau_ref[:, 4:] *= ref["contact"]
+    ts, qs = [], []
+    for k in range(int(round(until_s / config.dt)) + 1):
+        t = k * config.dt
+        ts.append(t)
+        qs.append(phys.observe()[:6].copy())
+        phys.step([np.interp(t, ref["t"], tau_ref[:, j]) for j in range(6)], gate_ankle=False)
+    qs = np.array(qs)
+    return max_deviation(ts, {n: qs[:, i] for i, n in enumerate(Q_NAMES)}, ref, until_s)

@@ -89,7 +89,11 @@ class VirtualBipedEnv(TagaBipedEnv):
             u=Unbounded(shape=(*bs, 12)), v=Unbounded(shape=(*bs, 12)),
             y=Unbounded(shape=(*bs, 12)), shape=bs,
         )  # fmt: skip
-        return {"cpg": cpg, "sensors": Unbounded(shape=(*bs, 8)), "torques": Unbounded(shape=(*bs, 6))}
+        return {
+            "cpg": cpg,
+            "sensors": Unbounded(shape=(*bs, 8)),
+            "torques": Unbounded(shape=(*bs, 6)),
+        }
 
     def _torques(self, action, obs):
         tau = torques_from_outputs(matsuoka.relu(self._u))

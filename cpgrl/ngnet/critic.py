@@ -56,7 +56,15 @@ class CriticConfig:
     """
 
     features: list[str] = field(
-        default_factory=lambda: ["cpg_u", "cpg_v", "hip_z", "hip_vel", "theta", "dtheta", "action_delta_flexor"]
+        default_factory=lambda: [
+            "cpg_u",
+            "cpg_v",
+            "hip_z",
+            "hip_vel",
+            "theta",
+            "dtheta",
+            "action_delta_flexor",
+        ]
     )
     ngnet: NGnetConfig = field(
         default_factory=lambda: NGnetConfig(lam=0.999, schedule="annealed", lam_start=0.99, tau=2000.0,
@@ -69,7 +77,9 @@ class CriticConfig:
         if unknown:
             raise ValueError(f"unknown critic features {unknown}; choose from {sorted(FEATURES)}")
         if not self.features or self.features[-1] not in ACTION_FEATURES:
-            raise ValueError(f"the last critic feature must be an action block, one of {ACTION_FEATURES}")
+            raise ValueError(
+                f"the last critic feature must be an action block, one of {ACTION_FEATURES}"
+            )
         if isinstance(self.ngnet, dict):
             self.ngnet = NGnetConfig(**self.ngnet)
 
@@ -136,7 +146,7 @@ class QCritic(nn.Module):
         keys = []
         for name in self.config.features:
             k = FEATURES[name][0]
-            for kk in (k if isinstance(k, tuple) and k[1] == "action_mean" else (k,)):
+            for kk in k if isinstance(k, tuple) and k[1] == "action_mean" else (k,):
                 if kk not in keys:
                     keys.append(kk)
         names = self.config.features

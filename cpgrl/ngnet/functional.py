@@ -72,7 +72,7 @@ def posterior(x, y, mu, prec, logdet_cov, w, sigma2, alive):
 def grad_input(x, mu, prec, logdet_cov, w, alive):
     """Analytic ``dy/dx`` for a scalar output (D = 1), ``(B, N)`` (the spec's 4.3):
 
-        dQ/dz = sum_i N_i(z) [ W_i^T - (q_i(z) - Q(z)) Sigma_i^-1 (z - mu_i) ]
+    dQ/dz = sum_i N_i(z) [ W_i^T - (q_i(z) - Q(z)) Sigma_i^-1 (z - mu_i) ]
     """
     act = normalized_activations(x, mu, prec, logdet_cov, alive)  # (B, M)
     q = unit_outputs(x, w)[..., 0]  # (B, M)

@@ -114,7 +114,9 @@ class NGnet(nn.Module):
         buf("logdet_cov", m)  # (M,) log|Sigma|
         buf("w", m, d, k)  # (M, D, K) linear regressors W~ = (W, b)
         buf("sigma2", m)  # (M,) output variances
-        self.register_buffer("init_width", torch.full((n,), float(self.config.init_width), dtype=dt))
+        self.register_buffer(
+            "init_width", torch.full((n,), float(self.config.init_width), dtype=dt)
+        )
         self.reset_units(torch.ones(m, dtype=torch.bool))
 
     @torch.no_grad()
@@ -122,7 +124,19 @@ class NGnet(nn.Module):
         """Blank the units in ``mask``: identity second moments (so batched solves stay
         regular), zero weights and regressors."""
         n, k, dt = self.in_dim, self.in_dim + 1, self.mu.dtype
-        for name in ("s1", "sx", "b", "syy", "pending", "mu", "w", "logdet_c", "logdet_cov", "age", "low_count"):
+        for name in (
+            "s1",
+            "sx",
+            "b",
+            "syy",
+            "pending",
+            "mu",
+            "w",
+            "logdet_c",
+            "logdet_cov",
+            "age",
+            "low_count",
+        ):
             getattr(self, name)[mask] = 0
         self.c[mask] = torch.eye(k, dtype=dt)
         self.l[mask] = torch.eye(k, dtype=dt)
@@ -152,7 +166,9 @@ class NGnet(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``y(x)`` for ``(..., N)`` inputs -> ``(..., D)``; no side effects."""
         if x.shape[-1] != self.in_dim:
-            raise ValueError(f"NGnet input must have last dimension {self.in_dim}, got {tuple(x.shape)}")
+            raise ValueError(
+                f"NGnet input must have last dimension {self.in_dim}, got {tuple(x.shape)}"
+            )
         if self.n_units == 0:
             raise RuntimeError("the NGnet has no units yet: call update() with a sample first")
         lead = x.shape[:-1]

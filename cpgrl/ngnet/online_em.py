@@ -32,7 +32,9 @@ def next_eta(eta_prev: float, lam: float) -> float:
     return 1.0 / (1.0 + lam / eta_prev)
 
 
-def schedule_lambda(t: int, kind: str, lam: float, a: float, c: float, lam_start: float, tau: float) -> float:
+def schedule_lambda(
+    t: int, kind: str, lam: float, a: float, c: float, lam_start: float, tau: float
+) -> float:
     """``lambda(t)`` (t >= 2) of a named schedule.
 
     * ``"constant"``: ``lambda``; eta(t) -> 1 - lambda (lambda = 1: eta(t) = 1/t).
@@ -56,8 +58,15 @@ def first_eta(kind: str, a: float, c: float) -> float:
     return 1.0 / (a + c) if kind == "inverse_linear" else 1.0
 
 
-def eta_sequence(n: int, kind: str = "constant", lam: float = 1.0, a: float = 1.0, c: float = 0.0,
-                 lam_start: float = 0.9, tau: float = 1000.0) -> list[float]:
+def eta_sequence(
+    n: int,
+    kind: str = "constant",
+    lam: float = 1.0,
+    a: float = 1.0,
+    c: float = 0.0,
+    lam_start: float = 0.9,
+    tau: float = 1000.0,
+) -> list[float]:
     """``[eta(1), ..., eta(n)]`` of a schedule (for tests and plots)."""  # fmt: skip
     etas = [first_eta(kind, a, c)]
     for t in range(2, n + 1):
@@ -185,7 +194,11 @@ def update(net, x: torch.Tensor, y: torch.Tensor) -> dict:
     # --- unit production: a sample no unit explains
     dist = torch.sqrt(F.mahalanobis_sq(xb, net.mu, net.prec)[0] / net.in_dim)
     dist = dist.masked_fill(~alive, float("inf"))
-    if float(dist.min()) > cfg.produce_distance and err > cfg.produce_error and n_alive < cfg.max_units:
+    if (
+        float(dist.min()) > cfg.produce_distance
+        and err > cfg.produce_error
+        and n_alive < cfg.max_units
+    ):
         _produce(net, x, y, eta)
         diag["produced"] = 1
     else:
@@ -219,7 +232,9 @@ def _accumulate(net, x, y, p, eta: float) -> None:
     alive = net.alive
     w = eta * p  # (M,), zero for dead units
     # dead units keep their (identity) statistics untouched
-    keep = torch.where(alive, torch.as_tensor(1.0 - eta, dtype=x.dtype), torch.ones((), dtype=x.dtype))
+    keep = torch.where(
+        alive, torch.as_tensor(1.0 - eta, dtype=x.dtype), torch.ones((), dtype=x.dtype)
+    )
     dev = ((x[None] - net.mu) ** 2).sum(-1) / n  # |x - mu_i|^2 / N with the old means
     ridge = cfg.alpha * dev * w  # (M,)
     net.s1.mul_(keep).add_(w)
