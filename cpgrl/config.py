@@ -15,6 +15,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
 from cpgrl.algos.cpg_actor_critic import AlgoConfig
+from cpgrl.baselines.cmaes import CMAESConfig
 from cpgrl.cpg.feedback import ActorConfig
 from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs.virtual import VirtualEnvConfig
@@ -100,11 +101,26 @@ class TrainRunConfig:
     torch_threads: int = 1
 
 
+@dataclass
+class CMAESRunConfig:
+    """``experiments/train_cmaes.py``: CMA-ES over the eight gains (the baseline)."""
+
+    env: VirtualEnvConfig = field(default_factory=VirtualEnvConfig)
+    cpg: CPGConfig = field(default_factory=CPGConfig)
+    actor: ActorConfig = field(default_factory=ActorConfig)
+    cmaes: CMAESConfig = field(default_factory=CMAESConfig)
+    criterion: WalkCriterion = field(default_factory=WalkCriterion)
+    video: VideoConfig = field(default_factory=lambda: VideoConfig(enabled=False))
+    seed: int = 0
+    torch_threads: int = 1
+
+
 def register_configs() -> ConfigStore:
     """Store the schemas (idempotent); the yaml files in ``conf/`` build on them."""
     cs = ConfigStore.instance()
     cs.store(name="walk_schema", node=WalkRunConfig)
     cs.store(name="train_schema", node=TrainRunConfig)
+    cs.store(name="cmaes_schema", node=CMAESRunConfig)
     return cs
 
 

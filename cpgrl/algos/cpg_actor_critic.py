@@ -33,7 +33,7 @@ from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
 from cpgrl.evaluate import evaluate_walk
 from cpgrl.gait import WalkCriterion
-from cpgrl.ngnet.critic import CriticConfig, QCritic, sarsa_target
+from cpgrl.ngnet.critic import CriticConfig, QCritic
 
 log = logging.getLogger(__name__)
 
@@ -45,6 +45,7 @@ class AlgoConfig:
     Args:
         episodes: the budget.
         gamma: discount per RL step (0.97 per 30 ms, about 0.99 per 10 ms).
+        nstep: the critic's target: 1 is the paper's Sarsa, n > 1 the n-step return.
         noise_sigma: exploration: standard deviation of the Gaussian noise on each of the
             six flexor inputs (the extensor gets the negative, as in the feedback).
         noise_decay, noise_min: per-episode decay of sigma, and its floor.
@@ -63,6 +64,7 @@ class AlgoConfig:
 
     episodes: int = 3000
     gamma: float = 0.97
+    nstep: int = 1
     noise_sigma: float = 1.0
     noise_decay: float = 1.0
     noise_min: float = 0.1
@@ -161,23 +163,31 @@ class CPGActorLoss(LossModule):
         )
 
 
-def critic_pass(
-    critic: QCritic, td: TensorDictBase, z_last: torch.Tensor | None, gamma: float
-) -> dict:
-    """On-line EM over one episode in time order (Sarsa): target_t = r_t + gamma Q(z_{t+1}),
-    or r_t at a terminal step. ``z_last`` is the input after the final step (None when the
-    episode ended terminal). Returns the mean |TD error| and unit counts."""
+def critic_pass(critic: QCritic, td: TensorDictBase, z_last: torch.Tensor | None, gamma: float,
+                nstep: int = 1) -> dict:  # fmt: skip
+    """On-line EM over one episode in time order towards the Sarsa target
+    ``r_t + gamma Q(z_{t+1})`` (``nstep = 1``, the paper's eq. 8), or its n-step form
+    ``sum_{k<n} gamma^k r_{t+k} + gamma^n Q(z_{t+n})``; no bootstrap past a terminal
+    step. ``z_last`` is the input after the final step (None when the episode ended
+    terminal). Returns the mean |TD error| (one-step) and unit counts."""
     z = critic.features(td).double()
-    r = td["next", "reward"].double()
-    term = td["next", "terminated"]
+    r = td["next", "reward"].double().reshape(-1)
+    terminal = bool(td["next", "terminated"][-1])
+    n_t = len(z)
     errs, produced, deleted = [], 0, 0
-    for t in range(len(z)):
-        nxt = z[t + 1] if t + 1 < len(z) else z_last
+    for t in range(n_t):
         with torch.no_grad():
-            q_next = critic(nxt[None])[0] if nxt is not None else torch.zeros(1, dtype=z.dtype)
-            target = sarsa_target(r[t], q_next, term[t], gamma)
-            errs.append(float(target - critic(z[t][None])[0]))
-        d = critic.net.update(z[t], target)
+            end = min(t + nstep, n_t)
+            disc = gamma ** torch.arange(end - t, dtype=r.dtype)
+            target = (disc * r[t:end]).sum()
+            nxt = z[end] if end < n_t else (None if terminal else z_last)
+            if nxt is not None:
+                target = target + gamma ** (end - t) * critic(nxt[None])[0, 0]
+            q_t = critic(z[t][None])[0, 0]
+            nxt1 = z[t + 1] if t + 1 < n_t else (None if terminal else z_last)
+            q1 = critic(nxt1[None])[0, 0] if nxt1 is not None else 0.0
+            errs.append(float(r[t] + gamma * q1 - q_t))
+        d = critic.net.update(z[t], target.reshape(1))
         produced += d["produced"]
         deleted += d["deleted"]
     return {"td_error": float(np.mean(np.abs(errs))) if errs else float("nan"),
@@ -290,7 +300,7 @@ def train(
                 nxt = policy(last.clone())
             z_last = critic.features(nxt).double()
         # critic: on-line EM over the episode in time order
-        cstats = critic_pass(critic, td, z_last, algo.gamma)
+        cstats = critic_pass(critic, td, z_last, algo.gamma, algo.nstep)
         # --- phase 2: actor step on the saved trajectory
         lstats = {"q_mean": float("nan"), "dq_du_norm": float("nan")}
         if ep >= algo.critic_warmup:

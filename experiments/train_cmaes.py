@@ -1,0 +1,74 @@
+"""CMA-ES over the eight feedback gains, the derivative-free baseline.
+
+    python experiments/train_cmaes.py seed=3 cmaes.episodes=1000
+    python experiments/train_cmaes.py -m seed=0,1,2,3,4
+
+Writes config.yaml, episodes.csv (one row per candidate episode), summary.json, and
+learned/ (walk.py's pictures of the final mean); the last stdout line is the summary.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+import time
+from pathlib import Path
+
+import hydra
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+from tqdm import tqdm
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from walk import run_walk  # noqa: E402
+
+from cpgrl.baselines.cmaes import run_cmaes  # noqa: E402
+from cpgrl.config import CMAESRunConfig, WalkRunConfig, to_dataclass  # noqa: E402
+from cpgrl.cpg.feedback import ActorConfig  # noqa: E402
+
+COLUMNS = ["episode", "return", "distance_m", "episode_length_s", *[f"a{i}" for i in range(1, 9)],
+           "eval_walks", "eval_distance_m", "eval_speed_mps", "eval_time_s", "wall_s"]  # fmt: skip
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="cmaes")
+def main(dcfg: DictConfig) -> None:
+    t0 = time.perf_counter()
+    cfg: CMAESRunConfig = to_dataclass(dcfg)
+    torch.set_num_threads(cfg.torch_threads)
+    out = Path(HydraConfig.get().runtime.output_dir)
+    (out / "config.yaml").write_text(OmegaConf.to_yaml(dcfg, resolve=True))
+    bar = tqdm(total=cfg.cmaes.episodes, desc="episodes", dynamic_ncols=True)
+    f = open(out / "episodes.csv", "w", newline="")
+    writer = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
+    writer.writeheader()
+
+    def progress(row):
+        writer.writerow(row)
+        bar.set_postfix_str(f"R={row['return']:.2f} d={row['distance_m']:.2f}m")
+        bar.update(1)
+
+    result = run_cmaes(cfg.env, cfg.cpg, cfg.actor, cfg.cmaes, cfg.seed, cfg.criterion, progress)
+    bar.close()
+    f.close()
+    # the eval columns of each generation's last row are filled after it was written
+    with open(out / "episodes.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(result["history"])
+    learned = out / "learned"
+    learned.mkdir(exist_ok=True)
+    walk = run_walk(WalkRunConfig(env=cfg.env, cpg=cfg.cpg, actor=ActorConfig(gains=result["final_gains"]),
+                                  criterion=cfg.criterion, video=cfg.video, seed=cfg.seed), learned)  # fmt: skip
+    summary = {"method": "cmaes", "walked": result["walked"], "episodes_to_walk": result["episodes_to_walk"],
+               "episodes": result["episodes"], "final_gains": [round(g, 5) for g in result["final_gains"]],
+               "final_walks": walk["walks"], "eval_speed_mps": walk["mean_speed_mps"], "seed": cfg.seed,
+               "wall_s": round(time.perf_counter() - t0, 1), "run_dir": str(out)}  # fmt: skip
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    print(json.dumps(summary))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,37 @@
+"""CMA-ES over the gains: from Taga's gains with a small step it walks at once; the
+recipe runs end to end."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from cpgrl.baselines.cmaes import CMAESConfig, run_cmaes
+from cpgrl.cpg.feedback import ActorConfig
+from cpgrl.cpg.network import CPGConfig
+from cpgrl.envs.virtual import VirtualEnvConfig
+from cpgrl.gait import WalkCriterion
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_from_taga_gains_the_first_generation_walks():
+    crit = WalkCriterion(duration_s=10.0, window_s=5.0, min_touchdowns=3)
+    out = run_cmaes(VirtualEnvConfig(episode_s=1.0), CPGConfig(), ActorConfig(preset="taga"),
+                    CMAESConfig(episodes=30, sigma0=0.02, popsize=4), seed=0, criterion=crit)  # fmt: skip
+    assert out["walked"] and out["episodes_to_walk"] == 4
+    assert [r["episode"] for r in out["history"]] == list(range(out["episodes"]))
+    assert max(abs(a - b) for a, b in zip(out["final_gains"], (1.5, 1.0, 1.5, 1.5, -3.0, 1.5, 3.0, 1.5))) < 0.1
+
+
+def test_recipe_runs(tmp_path):
+    args = ["cmaes.episodes=6", "cmaes.popsize=3", "env.episode_s=0.5", "criterion.duration_s=1",
+            "criterion.window_s=0.5", f"hydra.run.dir={tmp_path}"]  # fmt: skip
+    proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "train_cmaes.py"), *args],
+                          capture_output=True, text=True, timeout=300, cwd=ROOT)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert summary["episodes"] == 6 and summary["method"] == "cmaes"
+    assert (tmp_path / "episodes.csv").read_text().count("\n") == 7
