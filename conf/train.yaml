@@ -7,7 +7,7 @@ defaults:
   - env: virtual
   - cpg: taga
   - actor: random_small
-  - critic: ngnet_full
+  - critic: ngnet_reduced
   - algo: cpg_actor_critic
   - logger: csv
   - _self_

@@ -44,7 +44,7 @@ class AlgoConfig:
 
     Args:
         episodes: the budget.
-        gamma: discount per RL step (0.97 per 30 ms, about 0.99 per 10 ms).
+        gamma: discount per RL step (0.985 per 30 ms: a horizon of about 2 s).
         nstep: the critic's target: 1 is the paper's Sarsa, n > 1 the n-step return.
         noise_sigma: exploration: standard deviation of the Gaussian noise on each of the
             six flexor inputs (the extensor gets the negative, as in the feedback).
@@ -63,13 +63,13 @@ class AlgoConfig:
     """
 
     episodes: int = 3000
-    gamma: float = 0.97
-    nstep: int = 1
-    noise_sigma: float = 1.0
+    gamma: float = 0.985
+    nstep: int = 10
+    noise_sigma: float = 0.5
     noise_decay: float = 1.0
     noise_min: float = 0.1
-    actor_lr: float = 0.05
-    optimizer: str = "sgd"
+    actor_lr: float = 0.01
+    optimizer: str = "adam"
     grad_normalize: str = "mean"
     grad_at: str = "executed"
     critic_warmup: int = 0

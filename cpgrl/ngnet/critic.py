@@ -50,8 +50,9 @@ class CriticConfig:
             their exploration parts ``action_delta_flexor`` / ``action_delta`` (u - pi(S),
             the default: u itself is a function of the state features, so a critic
             regressing on it cannot tell u's effect from the state's, and its dQ/du is
-            biased; the noise alone identifies dQ/du). The default is the paper's full
-            input size, 24 + 11 + 6 = 41 dimensions.
+            biased; the noise alone identifies dQ/du). The default is the reduced input
+            of body state, contacts and action (19 dims), which learned faster than the
+            paper's full 41-dim input with the CPG state (docs/learning.md).
         ngnet: the :class:`NGnetConfig`.
     """
 
@@ -69,7 +70,7 @@ class CriticConfig:
     ngnet: NGnetConfig = field(
         default_factory=lambda: NGnetConfig(lam=0.999, schedule="annealed", lam_start=0.99, tau=2000.0,
                                             init_width=1.0, produce_error=0.05, sigma2_init=1e-3,
-                                            max_units=60)
+                                            max_units=100)
     )  # fmt: skip
 
     def __post_init__(self):
