@@ -23,7 +23,13 @@ def test_from_taga_gains_the_first_generation_walks():
                     CMAESConfig(episodes=30, sigma0=0.02, popsize=4), seed=0, criterion=crit)  # fmt: skip
     assert out["walked"] and out["episodes_to_walk"] == 4
     assert [r["episode"] for r in out["history"]] == list(range(out["episodes"]))
-    assert max(abs(a - b) for a, b in zip(out["final_gains"], (1.5, 1.0, 1.5, 1.5, -3.0, 1.5, 3.0, 1.5))) < 0.1
+    assert (
+        max(
+            abs(a - b)
+            for a, b in zip(out["final_gains"], (1.5, 1.0, 1.5, 1.5, -3.0, 1.5, 3.0, 1.5))
+        )
+        < 0.1
+    )
 
 
 def test_recipe_runs(tmp_path):
