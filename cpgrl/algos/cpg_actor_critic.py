@@ -169,28 +169,31 @@ def critic_pass(critic: QCritic, td: TensorDictBase, z_last: torch.Tensor | None
     ``r_t + gamma Q(z_{t+1})`` (``nstep = 1``, the paper's eq. 8), or its n-step form
     ``sum_{k<n} gamma^k r_{t+k} + gamma^n Q(z_{t+n})``; no bootstrap past a terminal
     step. ``z_last`` is the input after the final step (None when the episode ended
-    terminal). Returns the mean |TD error| (one-step) and unit counts."""
+    terminal).
+
+    Returns:
+        ``td_error``: the mean of |target_t - Q(z_t)| just before each update (for
+        ``nstep = 1``, the one-step TD error), and the unit counts.
+    """
     z = critic.features(td).double()
     r = td["next", "reward"].double().reshape(-1)
     terminal = bool(td["next", "terminated"][-1])
     n_t = len(z)
+    powers = gamma ** torch.arange(nstep, dtype=r.dtype)
     errs, produced, deleted = [], 0, 0
     for t in range(n_t):
-        with torch.no_grad():
-            end = min(t + nstep, n_t)
-            disc = gamma ** torch.arange(end - t, dtype=r.dtype)
-            target = (disc * r[t:end]).sum()
-            nxt = z[end] if end < n_t else (None if terminal else z_last)
-            if nxt is not None:
+        end = min(t + nstep, n_t)
+        target = (powers[: end - t] * r[t:end]).sum()
+        nxt = z[end] if end < n_t else (None if terminal else z_last)
+        if nxt is not None:
+            with torch.no_grad():
                 target = target + gamma ** (end - t) * critic(nxt[None])[0, 0]
-            q_t = critic(z[t][None])[0, 0]
-            nxt1 = z[t + 1] if t + 1 < n_t else (None if terminal else z_last)
-            q1 = critic(nxt1[None])[0, 0] if nxt1 is not None else 0.0
-            errs.append(float(r[t] + gamma * q1 - q_t))
         d = critic.net.update(z[t], target.reshape(1))
+        if d["error"] == d["error"]:  # NaN on the very first sample (no unit yet)
+            errs.append(d["error"])
         produced += d["produced"]
         deleted += d["deleted"]
-    return {"td_error": float(np.mean(np.abs(errs))) if errs else float("nan"),
+    return {"td_error": float(np.mean(errs)) if errs else float("nan"),
             "units": critic.net.n_units, "produced": produced, "deleted": deleted}  # fmt: skip
 
 

@@ -29,10 +29,13 @@ def mahalanobis_sq(x, mu, prec):
     return torch.einsum("bmn,mnk,bmk->bm", d, prec, d)
 
 
-def log_gaussian(x, mu, prec, logdet_cov, alive):
-    """``log G_i(x)``, ``(B, M)``; -inf for dead units."""
+def log_gaussian(x, mu, prec, logdet_cov, alive, maha=None):
+    """``log G_i(x)``, ``(B, M)``; -inf for dead units. ``maha``: the precomputed
+    :func:`mahalanobis_sq`, when the caller needs it too."""
     n = x.shape[-1]
-    lg = -0.5 * (n * math.log(2 * math.pi) + logdet_cov[None] + mahalanobis_sq(x, mu, prec))
+    if maha is None:
+        maha = mahalanobis_sq(x, mu, prec)
+    lg = -0.5 * (n * math.log(2 * math.pi) + logdet_cov[None] + maha)
     return lg.masked_fill(~alive[None], float("-inf"))
 
 
@@ -52,19 +55,22 @@ def predict(x, mu, prec, logdet_cov, w, alive):
     return torch.einsum("bm,bmd->bd", act, unit_outputs(x, w))
 
 
-def log_joint(x, y, mu, prec, logdet_cov, w, sigma2, alive):
+def log_joint(x, y, mu, prec, logdet_cov, w, sigma2, alive, lg=None, q=None):
     """``log P(x, y, i) = log(1/M) + log G_i(x) + log N(y; W~_i x~, sigma_i^2 I)``,
-    ``(B, M)``, with M the number of live units."""
+    ``(B, M)``, with M the number of live units. ``lg`` (:func:`log_gaussian`) and ``q``
+    (:func:`unit_outputs`) may be passed in when already computed."""
     d = y.shape[-1]
-    err = ((y[:, None, :] - unit_outputs(x, w)) ** 2).sum(-1)  # (B, M)
+    q = unit_outputs(x, w) if q is None else q
+    lg = log_gaussian(x, mu, prec, logdet_cov, alive) if lg is None else lg
+    err = ((y[:, None, :] - q) ** 2).sum(-1)  # (B, M)
     log_y = -0.5 * (d * torch.log(2 * math.pi * sigma2)[None] + err / sigma2[None])
     m = alive.sum().clamp(min=1)
-    return log_gaussian(x, mu, prec, logdet_cov, alive) + log_y - torch.log(m.to(x.dtype))
+    return lg + log_y - torch.log(m.to(x.dtype))
 
 
-def posterior(x, y, mu, prec, logdet_cov, w, sigma2, alive):
+def posterior(x, y, mu, prec, logdet_cov, w, sigma2, alive, lg=None, q=None):
     """E-step responsibilities ``P_i = P(i | x, y)`` ``(B, M)`` and ``log P(x, y)`` ``(B,)``."""
-    lj = log_joint(x, y, mu, prec, logdet_cov, w, sigma2, alive)
+    lj = log_joint(x, y, mu, prec, logdet_cov, w, sigma2, alive, lg, q)
     log_px = torch.logsumexp(lj, dim=-1)
     return torch.exp(lj - log_px[:, None]), log_px
 

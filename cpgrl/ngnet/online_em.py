@@ -185,14 +185,19 @@ def update(net, x: torch.Tensor, y: torch.Tensor) -> dict:
                     error=float("nan"))  # fmt: skip
         return diag
     xb, yb = x[None], y[None]
-    # --- E-step with the current parameters
-    p, log_px = F.posterior(xb, yb, net.mu, net.prec, net.logdet_cov, net.w, net.sigma2, alive)
+    # --- E-step with the current parameters (one Mahalanobis pass serves all three uses)
+    maha = F.mahalanobis_sq(xb, net.mu, net.prec)
+    lg = F.log_gaussian(xb, net.mu, net.prec, net.logdet_cov, alive, maha)
+    q = F.unit_outputs(xb, net.w)
+    p, log_px = F.posterior(
+        xb, yb, net.mu, net.prec, net.logdet_cov, net.w, net.sigma2, alive, lg, q
+    )
     p = p[0]
-    y_hat = F.predict(xb, net.mu, net.prec, net.logdet_cov, net.w, alive)[0]
+    y_hat = torch.einsum("bm,bmd->bd", torch.softmax(lg, dim=-1), q)[0]
     err = float(torch.linalg.vector_norm(y - y_hat))
     diag.update(log_likelihood=float(log_px[0]), max_responsibility=float(p.max()), error=err)
     # --- unit production: a sample no unit explains
-    dist = torch.sqrt(F.mahalanobis_sq(xb, net.mu, net.prec)[0] / net.in_dim)
+    dist = torch.sqrt(maha[0] / net.in_dim)
     dist = dist.masked_fill(~alive, float("inf"))
     if (
         float(dist.min()) > cfg.produce_distance
