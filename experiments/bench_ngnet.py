@@ -6,7 +6,7 @@ the cost of one update.
 Learns y = max(exp(-10 x1^2), exp(-50 x2^2), 1.25 exp(-5 (x1^2 + x2^2))) on [-1, 1]^2
 from samples with Gaussian noise of sd 0.1, one pass, and reports the normalized MSE on a
 41x41 noiseless grid at 5k, 10k, 20k, 50k samples. Then times updates at input dims 2
-and 41 with 100 live units, per solver, early and late in a stream (the cost must not
+19 (the default critic) and 41 with 100 live units, per solver, early and late in a stream (the cost must not
 grow with the samples seen). The last stdout line is one JSON object.
 """
 
@@ -50,6 +50,31 @@ def regression(samples: int, seed: int = 0) -> dict:
             "nmse": curve[samples]["nmse"]}  # fmt: skip
 
 
+def switching(samples: int = 3000, seed: int = 1) -> dict:
+    """A constant-lambda NGnet (lambda = 0.995) learns sin(pi x), then the target switches
+    to -sin(pi x): the grid nMSE before, right at, and after the switch."""
+    import math
+
+    g = torch.Generator().manual_seed(seed)
+    grid = torch.linspace(-1, 1, 101, dtype=torch.float64)[:, None]
+    net = NGnet(1, 1, NGnetConfig(init_width=0.15, lam=0.995, produce_error=0.15))
+
+    def nmse(fn):
+        with torch.no_grad():
+            y = fn(grid)
+            return round(float(((net(grid) - y) ** 2).mean() / y.var()), 5)
+
+    first = lambda x: torch.sin(math.pi * x)  # noqa: E731
+    second = lambda x: -torch.sin(math.pi * x)  # noqa: E731
+    net.update_many(x := torch.rand(samples, 1, generator=g, dtype=torch.float64) * 2 - 1, first(x))
+    out = {"before": nmse(first), "at_switch": nmse(second)}
+    x = torch.rand(samples, 1, generator=g, dtype=torch.float64) * 2 - 1
+    for k in range(0, samples, samples // 3):
+        net.update_many(x[k : k + samples // 3], second(x[k : k + samples // 3]))
+        out[f"after_{k + samples // 3}"] = nmse(second)
+    return out
+
+
 def time_updates(dim: int, solver: str, units: int = 100, n: int = 200, warm: int = 2000) -> dict:
     g = torch.Generator().manual_seed(1)
     cfg = NGnetConfig(max_units=units, solver=solver, produce_error=float("inf"), lam=0.999)
@@ -81,7 +106,8 @@ def main():
     reg = regression(args.samples)
     out.update(samples=args.samples, units=reg["units"], nmse=reg["nmse"], curve=reg["curve"],
                regression_wall_s=reg["wall_s"])  # fmt: skip
-    for dim in (2, 41):
+    out["switch_nmse"] = switching()
+    for dim in (2, 19, 41):
         for solver in ("recursive", "direct"):
             r = time_updates(dim, solver)
             out[f"us_per_update_dim{dim}_{solver}"] = r["us_late"]
