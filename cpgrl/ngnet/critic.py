@@ -58,12 +58,11 @@ class CriticConfig:
 
     features: list[str] = field(
         default_factory=lambda: [
-            "cpg_u",
-            "cpg_v",
             "hip_z",
             "hip_vel",
             "theta",
             "dtheta",
+            "contact",
             "action_delta_flexor",
         ]
     )
