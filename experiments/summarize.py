@@ -40,7 +40,11 @@ def read_run(run: Path) -> dict:
         "episodes_to_walk": first + 1 if first is not None else None,
         "wall_s_to_walk": round(sum(float(r["wall_s"]) for r in upto), 1),
         "sim_s_to_walk": round(sum(float(r["episode_length_s"]) for r in upto), 1),
-        "gains": [round(float(rows[-1][f"a{i}"]), 2) for i in range(1, 9)] if rows else [],
+        "gains": [round(float(g), 2) for g in summary["final_gains"]]
+        if "final_gains" in summary
+        else [round(float(rows[-1][f"a{i}"]), 2) for i in range(1, 9)]
+        if rows
+        else [],
         "done": bool(summary),
         "summary": summary,
     }
