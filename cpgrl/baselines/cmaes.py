@@ -103,8 +103,10 @@ def run_cmaes(
         if len(fits) < len(cands):
             break
         es.tell(cands, fits)
-        with torch.no_grad():
-            actor.gains.copy_(torch.as_tensor(es.mean, dtype=torch.float32))
+        with torch.no_grad():  # the mean, in the same box as the candidates and the actor
+            actor.gains.copy_(
+                torch.as_tensor(np.clip(es.mean, -cfg.bound, cfg.bound), dtype=torch.float32)
+            )
         ev = evaluate_walk(env_cfg, cpg_cfg, actor, criterion)
         history[-1].update(eval_walks=ev["walks"], eval_distance_m=ev["distance_m"],
                            eval_speed_mps=ev["mean_speed_mps"], eval_time_s=ev["time_survived_s"])  # fmt: skip
@@ -114,6 +116,6 @@ def run_cmaes(
         "walked": first_walk is not None,
         "episodes_to_walk": first_walk,
         "episodes": n,
-        "final_gains": [float(g) for g in np.asarray(es.mean)],
+        "final_gains": [float(g) for g in np.clip(es.mean, -cfg.bound, cfg.bound)],
         "history": history,
     }
