@@ -155,6 +155,9 @@ def main(dcfg: DictConfig) -> None:
         "episodes_to_walk": result["episodes_to_walk"],
         "episodes": result["episodes"],
         "final_gains": [round(g, 5) for g in result["final_gains"]],
+        "first_walk_gains": None
+        if result["first_walk_gains"] is None
+        else [round(g, 5) for g in result["first_walk_gains"]],
         "final_walks": walk["walks"],
         "eval_distance_m": walk["distance_m"],
         "eval_speed_mps": walk["mean_speed_mps"],

@@ -209,6 +209,7 @@ class TrainState:
     episode: int = 0
     history: list = dataclasses.field(default_factory=list)
     first_walk: int | None = None
+    first_walk_gains: list | None = None
     last_eval: int = -(10**9)
 
     def state_dict(self) -> dict:
@@ -228,6 +229,7 @@ class TrainState:
             "episode": self.episode,
             "history": self.history,
             "first_walk": self.first_walk,
+            "first_walk_gains": self.first_walk_gains,
             "last_eval": self.last_eval,
         }
 
@@ -245,6 +247,7 @@ class TrainState:
         self.episode = sd["episode"]
         self.history = list(sd["history"])
         self.first_walk = sd["first_walk"]
+        self.first_walk_gains = sd.get("first_walk_gains")
         self.last_eval = sd["last_eval"]
 
 
@@ -283,7 +286,9 @@ def train(
             the end.
 
     Returns:
-        ``{"walked", "episodes_to_walk", "episodes", "final_gains", "history"}``.
+        ``{"walked", "episodes_to_walk", "episodes", "final_gains", "first_walk_gains",
+        "history"}`` (the learning is not monotone: a run that walked may stop walking
+        later, so the gains of the first passed test are kept).
     """
     criterion = criterion or WalkCriterion()
     env, actor, critic = state.env, state.actor, state.critic
@@ -339,6 +344,7 @@ def train(
                      eval_speed_mps=ev["mean_speed_mps"], eval_time_s=ev["time_survived_s"])  # fmt: skip
             if ev["walks"] and state.first_walk is None:
                 state.first_walk = ep + 1  # episodes of learning before the passed test
+                state.first_walk_gains = [float(g) for g in actor.gains.detach()]
                 log.info("walks after %d episodes: gains %s", ep + 1, actor.gains.tolist())
         m["wall_s"] = time.perf_counter() - t0
         state.history.append(m)
@@ -362,5 +368,6 @@ def train(
         "episodes_to_walk": state.first_walk,
         "episodes": state.episode,
         "final_gains": [float(g) for g in actor.gains.detach()],
+        "first_walk_gains": state.first_walk_gains,
         "history": state.history,
     }
