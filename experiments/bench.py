@@ -25,7 +25,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_env import env_rate, raw_rate  # noqa: E402
+from bench_env import env_rate, raw_rate, step_rate  # noqa: E402
 
 from cpgrl.algos.cpg_actor_critic import AlgoConfig, build, train  # noqa: E402
 from cpgrl.cpg.feedback import ActorConfig  # noqa: E402
@@ -36,17 +36,10 @@ from cpgrl.ngnet.critic import CriticConfig, QCritic  # noqa: E402
 
 
 def virtual_rate(batch: int, seconds: float) -> float:
-    cfg = VirtualEnvConfig(episode_s=1e9)
+    """Physics steps per second through the virtual system with a zero action."""
     bs = (batch,) if batch > 1 else ()
-    env = VirtualBipedEnv(cfg, batch_size=bs)
-    td = env.reset()
-    action = torch.zeros(*bs, 12)
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        td["action"] = action
-        td = env.step(td)["next"]
-        n += 1
-    return n * cfg.n_substeps * max(batch, 1) / (time.perf_counter() - t0)
+    env = VirtualBipedEnv(VirtualEnvConfig(episode_s=1e9), batch_size=bs)
+    return step_rate(env, torch.zeros(*bs, 12), seconds)
 
 
 def critic_rate(seconds: float) -> tuple[float, int]:

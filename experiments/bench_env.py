@@ -33,13 +33,10 @@ def raw_rate(dt: float, seconds: float) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def env_rate(dt: float, n_substeps: int, batch: int, seconds: float) -> float:
-    """Physics steps per second through ``TagaBipedEnv.step`` with constant torques."""
-    cfg = BipedEnvConfig(physics=PhysicsConfig(dt=dt), n_substeps=n_substeps, episode_s=1e9)
-    bs = (batch,) if batch > 1 else ()
-    env = TagaBipedEnv(cfg, batch_size=bs)
+def step_rate(env, action: torch.Tensor, seconds: float) -> float:
+    """Physics steps per second through ``env.step`` with a constant action (any of the
+    biped envs: the count is RL steps x n_substeps x sub-envs)."""
     td = env.reset()
-    action = torch.zeros(*bs, 6)
     n, t0 = 0, time.perf_counter()
     while time.perf_counter() - t0 < seconds:
         td["action"] = action
@@ -47,7 +44,14 @@ def env_rate(dt: float, n_substeps: int, batch: int, seconds: float) -> float:
         if td["done"].any():
             td = env.reset()
         n += 1
-    return n * n_substeps * max(batch, 1) / (time.perf_counter() - t0)
+    return n * env.config.n_substeps * env.n_envs / (time.perf_counter() - t0)
+
+
+def env_rate(dt: float, n_substeps: int, batch: int, seconds: float) -> float:
+    """Physics steps per second through ``TagaBipedEnv.step`` with zero torques."""
+    cfg = BipedEnvConfig(physics=PhysicsConfig(dt=dt), n_substeps=n_substeps, episode_s=1e9)
+    bs = (batch,) if batch > 1 else ()
+    return step_rate(TagaBipedEnv(cfg, batch_size=bs), torch.zeros(*bs, 6), seconds)
 
 
 def main() -> None:
