@@ -154,3 +154,11 @@ def test_gains_stay_in_the_box():
     out = train(state, algo, CPGConfig())
     assert max(abs(g) for g in out["final_gains"]) <= 0.7 + 1e-6
     assert all(math.isfinite(g) for g in out["final_gains"])
+
+
+def test_value_module_view_matches_the_critic():
+    critic = one_unit_critic(1.0)
+    td = fake_batch(4)
+    out = critic.value_module()(td.clone())
+    want = critic(features(td, REDUCED).double()).float()
+    torch.testing.assert_close(out["state_action_value"], want)

@@ -12,8 +12,6 @@ inside the PyBullet env (numpy) and in the differentiable module (torch).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 N_NEURONS = 12
@@ -155,8 +153,3 @@ def feedback_matrix(gains, basis):
 def structured_feedback(s, gains, basis=FEEDBACK_BASIS):
     """Taga's structured feedback ``Feed(S; a)``, ``(..., 12)``, from sensors ``(..., 8)``."""
     return s @ feedback_matrix(gains, basis).T
-
-
-def oscillation_period_estimate(tau: float, tau_adapt: float) -> float:
-    """A rough period scale of one oscillator (s), for choosing test durations."""
-    return 2 * math.pi * math.sqrt(tau * tau_adapt)

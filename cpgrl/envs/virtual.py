@@ -25,7 +25,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 from torchrl.data import Bounded, Composite, Unbounded
 
 from cpgrl.cpg import matsuoka
@@ -119,8 +118,3 @@ class VirtualBipedEnv(TagaBipedEnv):
             ("cpg", "u"): self._u, ("cpg", "v"): self._v, ("cpg", "y"): matsuoka.relu(self._u),
             "sensors": s, "torques": self._tau,
         }  # fmt: skip
-
-    def cpg_state(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """Copies of the CPG state ``(u, v)``, ``(*batch, 12)``."""
-        bs = self.batch_size
-        return (torch.tensor(self._u).reshape(*bs, 12), torch.tensor(self._v).reshape(*bs, 12))
