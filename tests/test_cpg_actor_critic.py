@@ -162,3 +162,14 @@ def test_value_module_view_matches_the_critic():
     out = critic.value_module()(td.clone())
     want = critic(features(td, REDUCED).double()).float()
     torch.testing.assert_close(out["state_action_value"], want)
+
+
+@pytest.mark.slow
+def test_learns_to_walk_from_small_random_gains():
+    """The defaults, seed 0: measured first pass after 560 episodes (docs/learning.md)."""
+    algo = AlgoConfig(episodes=3000, stop_on_walk=True, eval_every=50)
+    state = build(
+        VirtualEnvConfig(), CPGConfig(), ActorConfig(seed=0), CriticConfig(), algo, seed=0
+    )
+    out = train(state, algo, CPGConfig())
+    assert out["walked"] and out["episodes_to_walk"] <= 3000
