@@ -9,7 +9,8 @@ Run folder (Hydra's): config.yaml (resolved), episodes.csv (one row per episode)
 logs/ (torchrl CSVLogger scalars), checkpoint.pt (every algo.checkpoint_every
 episodes: actor, critic with its EM statistics, optimiser, RNG states, episode counter,
 history), learning_curves.png, learned/ (walk.py's pictures and video of the final
-gains), summary.json. The last stdout line is the summary JSON.
+gains), first_walk/ (the same for the gains of the first passed walk test, if any),
+summary.json. The last stdout line is the summary JSON.
 """
 
 from __future__ import annotations
@@ -150,6 +151,13 @@ def main(dcfg: DictConfig) -> None:
     walk_cfg = WalkRunConfig(env=cfg.env, cpg=cfg.cpg, actor=ActorConfig(gains=result["final_gains"]),
                              criterion=cfg.criterion, video=cfg.video, seed=cfg.seed)  # fmt: skip
     walk = run_walk(walk_cfg, learned)
+    first = None
+    if result["first_walk_gains"] is not None:  # the learning is not monotone: draw both
+        (out / "first_walk").mkdir(exist_ok=True)
+        first_cfg = dataclasses.replace(
+            walk_cfg, actor=ActorConfig(gains=result["first_walk_gains"])
+        )
+        first = run_walk(first_cfg, out / "first_walk")
     summary = {
         "walked": result["walked"],
         "episodes_to_walk": result["episodes_to_walk"],
@@ -159,6 +167,7 @@ def main(dcfg: DictConfig) -> None:
         if result["first_walk_gains"] is None
         else [round(g, 5) for g in result["first_walk_gains"]],
         "final_walks": walk["walks"],
+        "first_walk_speed_mps": None if first is None else first["mean_speed_mps"],
         "eval_distance_m": walk["distance_m"],
         "eval_speed_mps": walk["mean_speed_mps"],
         **final_evaluation(cfg, state.actor),

@@ -67,3 +67,17 @@ def test_missing_checkpoint_and_unknown_key_fail_clearly(tmp_path):
     proc = train([*TINY, "algo.episodez=3", f"hydra.run.dir={tmp_path / 'x'}"])
     assert proc.returncode != 0 and "episodez" in proc.stderr
     assert not (tmp_path / "x" / "episodes.csv").exists()
+
+
+def test_from_taga_gains_the_first_walk_test_passes(tmp_path):
+    """Taga's gains walk: the first walk test passes and first_walk/ is drawn."""
+    args = ["actor.preset=taga", "algo.episodes=2", "algo.eval_every=1", "env.episode_s=0.5",
+            "critic=ngnet_reduced", "video.enabled=false", "final_eval.duration_s=1",
+            "final_eval.push_impulses_ns=[20]", "criterion.duration_s=3", "criterion.window_s=2",
+            "criterion.min_touchdowns=1", f"hydra.run.dir={tmp_path}"]  # fmt: skip
+    proc = train(args)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert summary["walked"] and summary["episodes_to_walk"] == 1
+    assert 1.2 < summary["first_walk_speed_mps"] < 1.45
+    assert (tmp_path / "first_walk" / "gait.png").stat().st_size > 0
