@@ -16,6 +16,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from cpgrl.algos.cpg_actor_critic import AlgoConfig
 from cpgrl.baselines.cmaes import CMAESConfig
+from cpgrl.baselines.ppo import PPOConfig
 from cpgrl.cpg.feedback import ActorConfig
 from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs.virtual import VirtualEnvConfig
@@ -115,12 +116,25 @@ class CMAESRunConfig:
     torch_threads: int = 1
 
 
+@dataclass
+class PPORunConfig:
+    """``experiments/train_ppo.py``: TorchRL's PPO on the torque or the virtual env."""
+
+    env: VirtualEnvConfig = field(default_factory=VirtualEnvConfig)
+    cpg: CPGConfig = field(default_factory=CPGConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    criterion: WalkCriterion = field(default_factory=WalkCriterion)
+    seed: int = 0
+    torch_threads: int = 1
+
+
 def register_configs() -> ConfigStore:
     """Store the schemas (idempotent); the yaml files in ``conf/`` build on them."""
     cs = ConfigStore.instance()
     cs.store(name="walk_schema", node=WalkRunConfig)
     cs.store(name="train_schema", node=TrainRunConfig)
     cs.store(name="cmaes_schema", node=CMAESRunConfig)
+    cs.store(name="ppo_schema", node=PPORunConfig)
     return cs
 
 

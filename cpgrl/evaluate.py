@@ -60,20 +60,42 @@ def rollout_controller(
             auto_reset=False,
             callback=grab if every is not None else None,
         )
-    out = {}
-    for key in TRAJ_KEYS:
-        name = "_".join(key) if isinstance(key, tuple) else key
-        first = start[key] if key != "reward" else torch.zeros(1)
-        if key == "time":
-            first = torch.zeros(1)
-        out[name] = torch.cat([first[None], td["next", key]]).numpy()
-    out["time"] = out["time"][:, 0]
-    out["fell"] = np.array([bool(td["next", "terminated"][-1])])
-    out["action"] = td["action"].numpy()
+    out = trajectory_arrays(start, td)
     if every is not None:
         out["frames"] = np.stack(frames)
     env.close()
     return out
+
+
+def trajectory_arrays(start, td) -> dict[str, np.ndarray]:
+    """Numpy arrays of a rollout ``td`` (one episode, unbatched env) that started at
+    ``start``: each key of ``TRAJ_KEYS`` the env has, from t = 0; plus ``fell`` and
+    ``action``."""
+    out = {}
+    for key in TRAJ_KEYS:
+        if key not in td["next"].keys(True):
+            continue
+        name = "_".join(key) if isinstance(key, tuple) else key
+        first = torch.zeros(1) if key in ("reward", "time") else start[key]
+        out[name] = torch.cat([first[None], td["next", key]]).numpy()
+    out["time"] = out["time"][:, 0]
+    out["fell"] = np.array([bool(td["next", "terminated"][-1])])
+    out["action"] = td["action"].numpy()
+    return out
+
+
+def walk_test_policy(env, policy, criterion: WalkCriterion | None = None) -> dict:
+    """The walk test for any policy on any of the biped envs (unbatched, its
+    ``episode_s`` at least ``criterion.duration_s``): one rollout from a reset, run in
+    TorchRL's deterministic exploration mode; returns :func:`trajectory_metrics`."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    criterion = criterion or WalkCriterion()
+    steps = int(np.ceil(criterion.duration_s / env.base_env.config.control_dt - 1e-9))
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        start = env.reset()
+        td = env.rollout(steps, policy=policy, tensordict=start, auto_reset=False)
+    return trajectory_metrics(trajectory_arrays(start, td), criterion)
 
 
 def trajectory_metrics(traj: dict, criterion: WalkCriterion | None = None) -> dict:

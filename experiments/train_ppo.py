@@ -1,0 +1,62 @@
+"""PPO from TorchRL on Taga's biped, the end-to-end baseline.
+
+    python experiments/train_ppo.py ppo.env=torque seed=0
+    python experiments/train_ppo.py -m ppo.env=torque,virtual seed=0,1,2
+
+Writes config.yaml, episodes.csv (one row per collector batch: episodes so far, mean
+episode length, walk tests), checkpoint.pt (actor, value, optimiser, observation
+normalisation; written at the end: there is no resume yet), summary.json; the last
+stdout line is the summary.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from pathlib import Path
+
+import hydra
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+from tqdm import tqdm
+
+from cpgrl.baselines.ppo import run_ppo
+from cpgrl.config import PPORunConfig, to_dataclass
+
+COLUMNS = ["batch", "episodes", "frames", "mean_episode_length_s", "reward_per_step", "eval_walks",
+           "eval_distance_m", "eval_time_s", "wall_s"]  # fmt: skip
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="ppo")
+def main(dcfg: DictConfig) -> None:
+    t0 = time.perf_counter()
+    cfg: PPORunConfig = to_dataclass(dcfg)
+    torch.set_num_threads(cfg.torch_threads)
+    out = Path(HydraConfig.get().runtime.output_dir)
+    (out / "config.yaml").write_text(OmegaConf.to_yaml(dcfg, resolve=True))
+    bar = tqdm(total=cfg.ppo.episodes, desc="episodes", dynamic_ncols=True)
+    f = open(out / "episodes.csv", "w", newline="")
+    writer = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
+    writer.writeheader()
+
+    def progress(row):
+        writer.writerow(row)
+        f.flush()
+        bar.set_postfix_str(f"T={row['mean_episode_length_s']:.2f}s r={row['reward_per_step']:.3f}")
+        bar.update(row["episodes"] - bar.n)
+
+    result = run_ppo(cfg.env, cfg.cpg, cfg.ppo, cfg.seed, cfg.criterion, progress)
+    bar.close()
+    f.close()
+    torch.save(result["state"], out / "checkpoint.pt")
+    summary = {"method": f"ppo_{cfg.ppo.env}", "walked": result["walked"],
+               "episodes_to_walk": result["episodes_to_walk"], "episodes": result["episodes"],
+               "seed": cfg.seed, "wall_s": round(time.perf_counter() - t0, 1), "run_dir": str(out)}  # fmt: skip
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    print(json.dumps(summary))
+
+
+if __name__ == "__main__":
+    main()
