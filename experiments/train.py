@@ -159,6 +159,7 @@ def main(dcfg: DictConfig) -> None:
         )
         first = run_walk(first_cfg, out / "first_walk")
     summary = {
+        "method": "cpg_actor_critic",
         "walked": result["walked"],
         "episodes_to_walk": result["episodes_to_walk"],
         "episodes": result["episodes"],

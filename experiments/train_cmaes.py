@@ -64,7 +64,7 @@ def main(dcfg: DictConfig) -> None:
                                   criterion=cfg.criterion, video=cfg.video, seed=cfg.seed), learned)  # fmt: skip
     summary = {"method": "cmaes", "walked": result["walked"], "episodes_to_walk": result["episodes_to_walk"],
                "episodes": result["episodes"], "final_gains": [round(g, 5) for g in result["final_gains"]],
-               "final_walks": walk["walks"], "eval_speed_mps": walk["mean_speed_mps"], "seed": cfg.seed,
+               "final_walks": walk["walks"], "eval_distance_m": walk["distance_m"], "eval_speed_mps": walk["mean_speed_mps"], "seed": cfg.seed,
                "wall_s": round(time.perf_counter() - t0, 1), "run_dir": str(out)}  # fmt: skip
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     print(json.dumps(summary))

@@ -1,0 +1,155 @@
+"""Compare methods from their run folders: a table and learning curves.
+
+    python experiments/compare.py multirun/train/<date> multirun/cmaes/<date> multirun/ppo/<date> [--out docs/compare]
+
+Each argument is a run folder or a folder of run folders (train.py, train_cmaes.py or
+train_ppo.py). Writes ``<out>/comparison.md`` and ``<out>/comparison.csv`` (method, seeds,
+success rate, episodes to walk median and range, simulated and wall seconds to walk
+(medians over the runs that walked), the final controller's 20 s walk-test distance
+where the run measured it) and ``<out>/curves.png`` (episode length, median and
+interquartile band across seeds, against episodes and against simulated time). The last
+stdout line is one JSON object with the table rows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import statistics
+from collections import defaultdict
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+CONTROL_DT = 0.03  # s per RL step of the default virtual system (PPO rows are per frame)
+
+
+def runs_in(path: Path) -> list[Path]:
+    if (path / "episodes.csv").is_file():
+        return [path]
+    return sorted(p.parent for p in path.glob("*/episodes.csv"))
+
+
+def read_run(run: Path) -> dict:
+    """Per-run curve (episodes, simulated seconds, episode length) and walk numbers."""
+    with open(run / "episodes.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    summary = (
+        json.loads((run / "summary.json").read_text()) if (run / "summary.json").is_file() else {}
+    )
+    method = summary.get("method", "cpg_actor_critic")
+    if "batch" in (rows[0] if rows else {}):  # PPO: one row per collector batch
+        ep = np.array([float(r["episodes"]) for r in rows])
+        sim = np.array([float(r["frames"]) for r in rows]) * CONTROL_DT
+        length = np.array([float(r["mean_episode_length_s"] or "nan") for r in rows])
+        wall = np.cumsum([float(r["wall_s"]) for r in rows])
+        passed = [i for i, r in enumerate(rows) if r.get("eval_walks") == "True"]
+        first = passed[0] if passed else None
+        to_walk = None if first is None else int(ep[first])
+    else:  # one row per episode
+        length = np.array([float(r["episode_length_s"]) for r in rows])
+        ep = np.arange(1, len(rows) + 1, dtype=float)
+        sim = np.cumsum(length)
+        wall = np.cumsum([float(r["wall_s"]) for r in rows])
+        first = next((i for i, r in enumerate(rows) if r.get("eval_walks") == "True"), None)
+        to_walk = None if first is None else first + 1
+    return {
+        "method": method, "seed": summary.get("seed"), "episodes": ep, "sim_s": sim, "length": length,
+        "episodes_to_walk": to_walk,
+        "sim_s_to_walk": None if first is None else float(sim[first]),
+        "wall_s_to_walk": None if first is None else float(wall[first]),
+        "final_distance_20s_m": summary.get("eval_distance_m"),
+    }  # fmt: skip
+
+
+def table(runs: list[dict]) -> list[dict]:
+    by = defaultdict(list)
+    for r in runs:
+        by[r["method"]].append(r)
+    rows = []
+    for method, rs in sorted(by.items()):
+        walked = [r for r in rs if r["episodes_to_walk"] is not None]
+
+        def med(k, walked=walked):
+            return round(statistics.median([r[k] for r in walked]), 1) if walked else None
+
+        dist = [r["final_distance_20s_m"] for r in rs if r["final_distance_20s_m"] is not None]
+        rows.append({
+            "method": method, "seeds": len(rs), "success_rate": round(len(walked) / len(rs), 3),
+            "episodes_to_walk_median": med("episodes_to_walk"),
+            "episodes_to_walk_min": min((r["episodes_to_walk"] for r in walked), default=None),
+            "episodes_to_walk_max": max((r["episodes_to_walk"] for r in walked), default=None),
+            "sim_s_to_walk_median": med("sim_s_to_walk"), "wall_s_to_walk_median": med("wall_s_to_walk"),
+            "final_distance_20s_m_median": round(statistics.median(dist), 2) if dist else None,
+        })  # fmt: skip
+    return rows
+
+
+def band(runs: list[dict], xkey: str, grid: np.ndarray):
+    """Median and quartiles of episode length across runs on a common x grid (a run
+    contributes only where it has data)."""
+    ys = np.full((len(runs), len(grid)), np.nan)
+    for i, r in enumerate(runs):
+        x, y = r[xkey], r["length"]
+        ok = np.isfinite(y)
+        if ok.sum() > 1:
+            inside = grid <= x[ok][-1]
+            ys[i, inside] = np.interp(grid[inside], x[ok], y[ok])
+    with np.errstate(all="ignore"):
+        return np.nanpercentile(ys, 25, 0), np.nanmedian(ys, 0), np.nanpercentile(ys, 75, 0)
+
+
+def curves(runs: list[dict], path: Path) -> None:
+    by = defaultdict(list)
+    for r in runs:
+        by[r["method"]].append(r)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4), sharey=True)
+    for ax, xkey, label in (
+        (axes[0], "episodes", "episodes"),
+        (axes[1], "sim_s", "simulated time (s)"),
+    ):
+        for method, rs in sorted(by.items()):
+            top = max(r[xkey][-1] for r in rs if len(r[xkey]))
+            grid = np.linspace(0, top, 200)
+            lo, mid, hi = band(rs, xkey, grid)
+            (line,) = ax.plot(grid, mid, label=f"{method} ({len(rs)} seeds)")
+            ax.fill_between(grid, lo, hi, color=line.get_color(), alpha=0.2)
+        ax.set_xlabel(label)
+    axes[0].set_ylabel("episode length (s), median and IQR")
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("folders", nargs="+")
+    ap.add_argument("--out", default="compare")
+    args = ap.parse_args()
+    runs = [read_run(r) for f in args.folders for r in runs_in(Path(f))]
+    if not runs:
+        raise SystemExit(f"no run folders (with episodes.csv) under {args.folders}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = table(runs)
+    with open(out / "comparison.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    cols = list(rows[0])
+    md = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    md += ["| " + " | ".join("" if r[c] is None else str(r[c]) for c in cols) + " |" for r in rows]
+    (out / "comparison.md").write_text("\n".join(md) + "\n")
+    curves(runs, out / "curves.png")
+    print("\n".join(md))
+    print(json.dumps(rows))
+
+
+if __name__ == "__main__":
+    main()

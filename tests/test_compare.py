@@ -1,0 +1,66 @@
+"""experiments/compare.py on synthetic run folders with known answers."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def episodic_run(folder: Path, method: str, walk_at: int | None, n: int = 10, length: float = 2.0):
+    folder.mkdir(parents=True)
+    with open(folder / "episodes.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=["episode", "episode_length_s", "wall_s", "eval_walks"])
+        w.writeheader()
+        for e in range(n):
+            w.writerow(
+                {
+                    "episode": e,
+                    "episode_length_s": length,
+                    "wall_s": 0.5,
+                    "eval_walks": "True" if e == walk_at else "",
+                }
+            )
+    (folder / "summary.json").write_text(json.dumps({"method": method, "eval_distance_m": 10.0}))
+
+
+def ppo_run(folder: Path, walk_batch: int | None):
+    folder.mkdir(parents=True)
+    with open(folder / "episodes.csv", "w", newline="") as f:
+        cols = ["batch", "episodes", "frames", "mean_episode_length_s", "wall_s", "eval_walks"]
+        w = csv.DictWriter(f, fieldnames=cols)
+        w.writeheader()
+        for b in range(4):
+            w.writerow({"batch": b, "episodes": 10 * (b + 1), "frames": 100 * (b + 1), "mean_episode_length_s": 0.3,
+                        "wall_s": 1.0, "eval_walks": "True" if b == walk_batch else "False"})  # fmt: skip
+    (folder / "summary.json").write_text(json.dumps({"method": "ppo_torque"}))
+
+
+def test_compare_table_and_figure(tmp_path):
+    episodic_run(tmp_path / "ac" / "s0", "cpg_actor_critic", walk_at=3)
+    episodic_run(tmp_path / "ac" / "s1", "cpg_actor_critic", walk_at=7)
+    episodic_run(tmp_path / "ac" / "s2", "cpg_actor_critic", walk_at=None)
+    ppo_run(tmp_path / "ppo" / "s0", walk_batch=2)
+    out = tmp_path / "cmp"
+    proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "compare.py"), str(tmp_path / "ac"),
+                           str(tmp_path / "ppo"), "--out", str(out)], capture_output=True, text=True, check=True)  # fmt: skip
+    rows = {r["method"]: r for r in json.loads(proc.stdout.strip().splitlines()[-1])}
+    ac, ppo = rows["cpg_actor_critic"], rows["ppo_torque"]
+    assert ac["seeds"] == 3 and ac["success_rate"] == round(2 / 3, 3)
+    # walks after 4 and 8 episodes: median 6; 2 s episodes: 8 and 16 simulated s; 0.5 s wall each
+    assert (
+        ac["episodes_to_walk_median"],
+        ac["episodes_to_walk_min"],
+        ac["episodes_to_walk_max"],
+    ) == (6, 4, 8)
+    assert ac["sim_s_to_walk_median"] == 12.0 and ac["wall_s_to_walk_median"] == 3.0
+    assert ac["final_distance_20s_m_median"] == 10.0
+    # PPO walks at batch 2: 30 episodes, 300 frames of 30 ms, 3 s of wall
+    assert ppo["episodes_to_walk_median"] == 30 and ppo["sim_s_to_walk_median"] == 9.0
+    assert ppo["wall_s_to_walk_median"] == 3.0
+    assert (out / "curves.png").stat().st_size > 0 and (out / "comparison.csv").is_file()
+    assert "| cpg_actor_critic | 3 |" in (out / "comparison.md").read_text()
