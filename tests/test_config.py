@@ -47,3 +47,13 @@ def test_bad_values_fail_in_post_init():
         config.to_dataclass(load("walk", ["actor.preset=tagga"]))
     with pytest.raises(ValueError, match="integrator"):
         config.to_dataclass(load("walk", ["cpg.integrator=midpoint"]))
+
+
+@pytest.mark.parametrize(
+    "preset,target", [("local_parallel", "JoblibLauncher"), ("slurm", "SlurmLauncher")]
+)
+def test_sweep_presets_pick_their_launcher(preset, target):
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        cfg = compose(config_name="train", overrides=[f"+sweep={preset}"], return_hydra_config=True)
+    assert cfg.hydra.launcher._target_.endswith(target)
+    assert str(cfg.hydra.sweeper.params.seed) == "0,1,2,3,4"

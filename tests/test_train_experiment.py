@@ -61,6 +61,13 @@ def test_multirun_over_seeds(tmp_path):
     assert seeds == [0, 1]
 
 
+def test_joblib_parallel_sweep(tmp_path):
+    proc = train(["-m", "+sweep=local_parallel", "seed=0,1", *TINY, "algo.episodes=2",
+                  f"hydra.sweep.dir={tmp_path}"], timeout=600)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert len(list(tmp_path.glob("*/summary.json"))) == 2
+
+
 def test_missing_checkpoint_and_unknown_key_fail_clearly(tmp_path):
     proc = train([*TINY, "resume=true", f"hydra.run.dir={tmp_path / 'nothing'}"])
     assert proc.returncode != 0 and "no checkpoint at" in proc.stderr
