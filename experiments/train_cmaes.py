@@ -3,8 +3,9 @@
     python experiments/train_cmaes.py seed=3 cmaes.episodes=1000
     python experiments/train_cmaes.py -m seed=0,1,2,3,4
 
-Writes config.yaml, episodes.csv (one row per candidate episode), summary.json, and
-learned/ (walk.py's pictures of the final mean); the last stdout line is the summary.
+Writes config.yaml, episodes.csv (one row per candidate episode), checkpoint.pt (the
+CMA-ES state at the end: a run takes about a minute, so there is no resume), summary.json,
+and learned/ (walk.py's pictures of the final mean); the last stdout line is the summary.
 """
 
 from __future__ import annotations
@@ -58,6 +59,7 @@ def main(dcfg: DictConfig) -> None:
         writer = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
         writer.writeheader()
         writer.writerows(result["history"])
+    torch.save(result["state"], out / "checkpoint.pt")  # the CMA-ES object itself (pickled)
     learned = out / "learned"
     learned.mkdir(exist_ok=True)
     walk = run_walk(WalkRunConfig(env=cfg.env, cpg=cfg.cpg, actor=ActorConfig(gains=result["final_gains"]),

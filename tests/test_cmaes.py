@@ -41,3 +41,14 @@ def test_recipe_runs(tmp_path):
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert summary["episodes"] == 6 and summary["method"] == "cmaes"
     assert (tmp_path / "episodes.csv").read_text().count("\n") == 7
+    assert (tmp_path / "checkpoint.pt").stat().st_size > 0
+
+
+def test_tiny_multirun(tmp_path):
+    args = ["-m", "seed=0,1", "cmaes.episodes=3", "cmaes.popsize=3", "env.episode_s=0.5",
+            "criterion.duration_s=1", "criterion.window_s=0.5", f"hydra.sweep.dir={tmp_path}"]  # fmt: skip
+    proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "train_cmaes.py"), *args],
+                          capture_output=True, text=True, timeout=300, cwd=ROOT)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    seeds = sorted(json.loads(p.read_text())["seed"] for p in tmp_path.glob("*/summary.json"))
+    assert seeds == [0, 1]

@@ -52,3 +52,14 @@ def test_recipe_runs(tmp_path):
     assert summary["method"] == "ppo_torque" and summary["episodes"] >= 6
     for name in ("config.yaml", "episodes.csv", "checkpoint.pt", "summary.json"):
         assert (tmp_path / name).stat().st_size > 0
+
+
+def test_tiny_multirun_over_both_envs(tmp_path):
+    args = ["-m", "ppo.env=torque,virtual", "ppo.episodes=3", "ppo.frames_per_batch=60", "ppo.minibatch_size=30",
+            "ppo.epochs=1", "env.episode_s=0.3", "criterion.duration_s=1", "criterion.window_s=0.5",
+            f"hydra.sweep.dir={tmp_path}"]  # fmt: skip
+    proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "train_ppo.py"), *args],
+                          capture_output=True, text=True, timeout=300, cwd=ROOT)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    methods = sorted(json.loads(p.read_text())["method"] for p in tmp_path.glob("*/summary.json"))
+    assert methods == ["ppo_torque", "ppo_virtual"]

@@ -118,4 +118,5 @@ def run_cmaes(
         "episodes": n,
         "final_gains": [float(g) for g in np.clip(es.mean, -cfg.bound, cfg.bound)],
         "history": history,
+        "state": {"es": es, "episodes": n, "first_walk": first_walk},  # picklable, for a checkpoint
     }
