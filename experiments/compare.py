@@ -3,7 +3,7 @@
     python experiments/compare.py multirun/train/<date> multirun/cmaes/<date> multirun/ppo/<date> [--out docs/compare]
 
 Each argument is a run folder or a folder of run folders (train.py, train_cmaes.py or
-train_ppo.py). Writes ``<out>/comparison.md`` and ``<out>/comparison.csv`` (method, seeds,
+train_ppo.py); runs without a summary.json (still running) are skipped and listed. Writes ``<out>/comparison.md`` and ``<out>/comparison.csv`` (method, seeds,
 success rate, episodes to walk median and range, simulated and wall seconds to walk
 (medians over the runs that walked), the final controller's 20 s walk-test distance
 where the run measured it) and ``<out>/curves.png`` (episode length, median and
@@ -132,7 +132,11 @@ def main() -> None:
     ap.add_argument("folders", nargs="+")
     ap.add_argument("--out", default="compare")
     args = ap.parse_args()
-    runs = [read_run(r) for f in args.folders for r in runs_in(Path(f))]
+    folders = [r for f in args.folders for r in runs_in(Path(f))]
+    unfinished = [r for r in folders if not (r / "summary.json").is_file()]
+    if unfinished:  # a run without its summary is still going (or died): its method is unknown
+        print("skipped, no summary.json yet: " + ", ".join(str(r) for r in unfinished))
+    runs = [read_run(r) for r in folders if r not in unfinished]
     if not runs:
         raise SystemExit(f"no run folders (with episodes.csv) under {args.folders}")
     out = Path(args.out)
