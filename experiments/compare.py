@@ -26,6 +26,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from cpgrl.viz.curves import smooth  # noqa: E402
+
 CONTROL_DT = 0.03  # s per RL step of the default virtual system (PPO rows are per frame)
 
 
@@ -51,10 +53,11 @@ def read_run(run: Path) -> dict:
         passed = [i for i, r in enumerate(rows) if r.get("eval_walks") == "True"]
         first = passed[0] if passed else None
         to_walk = None if first is None else int(ep[first])
-    else:  # one row per episode
-        length = np.array([float(r["episode_length_s"]) for r in rows])
+    else:  # one row per episode: a running mean over 20 episodes, as PPO's rows average a batch
+        raw = np.array([float(r["episode_length_s"]) for r in rows])
+        length = smooth(raw, 20)
         ep = np.arange(1, len(rows) + 1, dtype=float)
-        sim = np.cumsum(length)
+        sim = np.cumsum(raw)
         wall = np.cumsum([float(r["wall_s"]) for r in rows])
         first = next((i for i, r in enumerate(rows) if r.get("eval_walks") == "True"), None)
         to_walk = None if first is None else first + 1
