@@ -25,16 +25,11 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from summarize import runs_in  # noqa: E402  (experiments/ is the script's folder)
 
 from cpgrl.viz.curves import smooth  # noqa: E402
 
 CONTROL_DT = 0.03  # s per RL step of the default virtual system (PPO rows are per frame)
-
-
-def runs_in(path: Path) -> list[Path]:
-    if (path / "episodes.csv").is_file():
-        return [path]
-    return sorted(p.parent for p in path.glob("*/episodes.csv"))
 
 
 def read_run(run: Path) -> dict:
