@@ -48,9 +48,10 @@ class CriticConfig:
         features: names from ``FEATURES``; the action block must be last: ``action_flexor``
             (the six independent u of the structured feedback), ``action`` (all 12), or
             their exploration parts ``action_delta_flexor`` / ``action_delta`` (u - pi(S),
-            the default: u itself is a function of the state features, so a critic
-            regressing on it cannot tell u's effect from the state's, and its dQ/du is
-            biased; the noise alone identifies dQ/du). The default is the reduced input
+            the default: the deterministic part of u is a function of the state features,
+            so a critic regressing on u can trade its coefficient against the state's;
+            through the noise alone dQ/du is identified. Measured with two seeds, the
+            raw u learned as fast: docs/learning.md). The default is the reduced input
             of body state, contacts and action (19 dims), which learned faster than the
             paper's full 41-dim input with the CPG state (docs/learning.md).
         ngnet: the :class:`NGnetConfig`.
