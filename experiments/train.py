@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import json
 import logging
 import os
 import sys
@@ -26,12 +25,12 @@ from pathlib import Path
 
 import hydra
 import torch
-from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from runfolder import finish, run_folder, save_config  # noqa: E402
 from walk import run_walk  # noqa: E402
 
 from cpgrl.algos.cpg_actor_critic import build, train  # noqa: E402
@@ -101,9 +100,8 @@ def main(dcfg: DictConfig) -> None:
     t_start = time.perf_counter()
     cfg: TrainRunConfig = to_dataclass(dcfg)  # validates every value before any work
     torch.set_num_threads(cfg.torch_threads)
-    out = Path(HydraConfig.get().runtime.output_dir)
+    out = run_folder()
     ckpt = out / "checkpoint.pt"
-    cfg_yaml = OmegaConf.to_yaml(dcfg, resolve=True)
 
     # --- build env, actor, critic, optimiser
     state = build(cfg.env, cfg.cpg, cfg.actor, cfg.critic, cfg.algo, cfg.seed)
@@ -113,7 +111,7 @@ def main(dcfg: DictConfig) -> None:
         saved = torch.load(ckpt, weights_only=False)
         state.load_state_dict(saved["state"])
         log.info("resumed %s at episode %d", out, state.episode)
-    (out / "config.yaml").write_text(cfg_yaml)
+    cfg_yaml = save_config(out, dcfg)  # after the resume check: a failed resume writes nothing
     write_episodes(out / "episodes.csv", state.history)
     logger = None
     if cfg.logger.backend == "csv":
@@ -176,8 +174,7 @@ def main(dcfg: DictConfig) -> None:
         "wall_s": round(time.perf_counter() - t_start, 1),
         "run_dir": str(out),
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(json.dumps(summary))
+    finish(out, summary)
 
 
 if __name__ == "__main__":

@@ -11,19 +11,18 @@ and learned/ (walk.py's pictures of the final mean); the last stdout line is the
 from __future__ import annotations
 
 import csv
-import json
 import sys
 import time
 from pathlib import Path
 
 import hydra
 import torch
-from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from runfolder import finish, run_folder, save_config  # noqa: E402
 from walk import run_walk  # noqa: E402
 
 from cpgrl.baselines.cmaes import run_cmaes  # noqa: E402
@@ -39,22 +38,17 @@ def main(dcfg: DictConfig) -> None:
     t0 = time.perf_counter()
     cfg: CMAESRunConfig = to_dataclass(dcfg)
     torch.set_num_threads(cfg.torch_threads)
-    out = Path(HydraConfig.get().runtime.output_dir)
-    (out / "config.yaml").write_text(OmegaConf.to_yaml(dcfg, resolve=True))
+    out = run_folder()
+    save_config(out, dcfg)
     bar = tqdm(total=cfg.cmaes.episodes, desc="episodes", dynamic_ncols=True)
-    f = open(out / "episodes.csv", "w", newline="")
-    writer = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
-    writer.writeheader()
 
     def progress(row):
-        writer.writerow(row)
         bar.set_postfix_str(f"R={row['return']:.2f} d={row['distance_m']:.2f}m")
         bar.update(1)
 
     result = run_cmaes(cfg.env, cfg.cpg, cfg.actor, cfg.cmaes, cfg.seed, cfg.criterion, progress)
     bar.close()
-    f.close()
-    # the eval columns of each generation's last row are filled after it was written
+    # written once at the end: a generation's walk-test columns are filled after its rows
     with open(out / "episodes.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
         writer.writeheader()
@@ -68,8 +62,7 @@ def main(dcfg: DictConfig) -> None:
                "episodes": result["episodes"], "final_gains": [round(g, 5) for g in result["final_gains"]],
                "final_walks": walk["walks"], "eval_distance_m": walk["distance_m"], "eval_speed_mps": walk["mean_speed_mps"], "seed": cfg.seed,
                "wall_s": round(time.perf_counter() - t0, 1), "run_dir": str(out)}  # fmt: skip
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(json.dumps(summary))
+    finish(out, summary)
 
 
 if __name__ == "__main__":

@@ -12,18 +12,21 @@ stdout line is the summary.
 from __future__ import annotations
 
 import csv
-import json
+import sys
 import time
 from pathlib import Path
 
 import hydra
 import torch
-from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from tqdm import tqdm
 
-from cpgrl.baselines.ppo import run_ppo
-from cpgrl.config import PPORunConfig, to_dataclass
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from runfolder import finish, run_folder, save_config  # noqa: E402
+
+from cpgrl.baselines.ppo import run_ppo  # noqa: E402
+from cpgrl.config import PPORunConfig, to_dataclass  # noqa: E402
 
 COLUMNS = ["batch", "episodes", "frames", "mean_episode_length_s", "reward_per_step", "eval_walks",
            "eval_distance_m", "eval_time_s", "wall_s"]  # fmt: skip
@@ -34,8 +37,8 @@ def main(dcfg: DictConfig) -> None:
     t0 = time.perf_counter()
     cfg: PPORunConfig = to_dataclass(dcfg)
     torch.set_num_threads(cfg.torch_threads)
-    out = Path(HydraConfig.get().runtime.output_dir)
-    (out / "config.yaml").write_text(OmegaConf.to_yaml(dcfg, resolve=True))
+    out = run_folder()
+    save_config(out, dcfg)
     bar = tqdm(total=cfg.ppo.episodes, desc="episodes", dynamic_ncols=True)
     f = open(out / "episodes.csv", "w", newline="")
     writer = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
@@ -54,8 +57,7 @@ def main(dcfg: DictConfig) -> None:
     summary = {"method": f"ppo_{cfg.ppo.env}", "walked": result["walked"],
                "episodes_to_walk": result["episodes_to_walk"], "episodes": result["episodes"],
                "seed": cfg.seed, "wall_s": round(time.perf_counter() - t0, 1), "run_dir": str(out)}  # fmt: skip
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(json.dumps(summary))
+    finish(out, summary)
 
 
 if __name__ == "__main__":

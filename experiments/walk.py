@@ -14,17 +14,21 @@ from __future__ import annotations
 
 import json
 import logging
+import sys
 from pathlib import Path
 
 import hydra
 import numpy as np
-from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
-from cpgrl.config import WalkRunConfig, to_dataclass
-from cpgrl.cpg.feedback import FeedbackActor
-from cpgrl.evaluate import rollout_controller, trajectory_metrics
-from cpgrl.viz.gait import frame_interval, save_video, stick_figure, time_series
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from runfolder import run_folder, save_config  # noqa: E402
+
+from cpgrl.config import WalkRunConfig, to_dataclass  # noqa: E402
+from cpgrl.cpg.feedback import FeedbackActor  # noqa: E402
+from cpgrl.evaluate import rollout_controller, trajectory_metrics  # noqa: E402
+from cpgrl.viz.gait import frame_interval, save_video, stick_figure, time_series  # noqa: E402
 
 log = logging.getLogger("walk")
 
@@ -57,8 +61,8 @@ def run_walk(cfg: WalkRunConfig, out: Path) -> dict:
 @hydra.main(version_base="1.3", config_path="../conf", config_name="walk")
 def main(dcfg: DictConfig) -> None:
     cfg: WalkRunConfig = to_dataclass(dcfg)
-    out = Path(HydraConfig.get().runtime.output_dir)
-    (out / "config.yaml").write_text(OmegaConf.to_yaml(dcfg, resolve=True))
+    out = run_folder()
+    save_config(out, dcfg)
     metrics = run_walk(cfg, out)
     log.info("run folder: %s", out)
     print(json.dumps(metrics))
