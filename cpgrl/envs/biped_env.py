@@ -52,9 +52,6 @@ from torchrl.envs import EnvBase
 
 from cpgrl.envs import rewards
 from cpgrl.envs.biped_physics import (
-    CONTACT,
-    DQ,
-    GRF,
     OBS_SIZE,
     REFERENCE_Q0,
     BipedPhysics,
@@ -123,6 +120,18 @@ class BipedEnvConfig:
         return int(math.ceil(self.episode_s / self.control_dt - 1e-9))
 
 
+# Output layout: (key, size) of the float entries taken from the measurement vector, in
+# buffer order, then time and the reward terms; the flags.
+_BODY_FLOATS = (
+    ("hip_pos", 2), ("hip_vel", 2), ("theta", 4), ("dtheta", 4), ("foot_height", 2),
+    ("contact", 2), ("grf", 4), ("time", 1), ("reward_height", 1), ("reward_speed", 1),
+    ("reward", 1),
+)  # fmt: skip
+_OBS_COLS = [0, 1, 6, 7, 2, 3, 4, 5, 8, 9, 10, 11, 13, 15, *range(20, 22), *range(16, 20)]
+_N_OBS_COLS = len(_OBS_COLS)
+_FLAG_KEYS = ("fall", "nonfinite", "terminated", "truncated", "done")
+
+
 def _bool_spec(shape):
     return Binary(n=1, shape=(*shape, 1), dtype=torch.bool)
 
@@ -148,11 +157,18 @@ class TagaBipedEnv(EnvBase):
             raise ValueError(f"batch_size must be () or (N,), got {tuple(batch_size)}")
         super().__init__(device=device, batch_size=batch_size)
         self.n_envs = int(np.prod(batch_size)) if len(batch_size) else 1
-        self.physics = [BipedPhysics(self.config.physics) for _ in range(self.n_envs)]
         self._obs = np.zeros((self.n_envs, OBS_SIZE))
+        # each client writes its measurements straight into its row of self._obs
+        self.physics = [BipedPhysics(self.config.physics, out=row) for row in self._obs]
+        for phys in self.physics:
+            phys.set_blowup_limits(self.config.blowup_velocity, self.config.blowup_height)
         self._steps = np.zeros(self.n_envs, dtype=np.int64)
         self._dead = np.zeros(self.n_envs, dtype=bool)  # blown up, waiting for a reset
         self._rng = np.random.default_rng(seed)
+        # done flags (fall, terminated, truncated, nonfinite) of the last step
+        self._last_done = tuple(np.zeros(self.n_envs, dtype=bool) for _ in range(4))
+        self._layout = None  # (key, size) of the float outputs, fixed at the first _pack
+        self._bounds = None  # (action spec, low, high) as arrays
         self._make_specs()
 
     # ------------------------------------------------------------------ specs
@@ -189,12 +205,13 @@ class TagaBipedEnv(EnvBase):
         self._rng = np.random.default_rng(seed)
 
     # ------------------------------------------------------------------ hooks
-    def _torques(self, action: np.ndarray, obs: np.ndarray) -> np.ndarray:
-        """Model torques ``(n, 6)`` for one physics step (here: the action itself)."""
-        return action
+    def _begin_interval(self, action: np.ndarray, alive: np.ndarray) -> None:
+        """Prepare a control interval (the virtual system integrates its CPG here)."""
 
-    def _advance(self, action: np.ndarray, obs: np.ndarray, alive: np.ndarray) -> None:
-        """Integrate any internal state over one physics step (the virtual system's CPG)."""
+    def _torques(self, action: np.ndarray, k: int) -> np.ndarray:
+        """Model torques ``(n, 6)`` for physics step ``k`` of the interval (here: the
+        action itself)."""
+        return action
 
     def _reset_internal(self, idx: np.ndarray) -> None:
         """Reset the internal state of envs ``idx`` (the virtual system's CPG)."""
@@ -215,9 +232,11 @@ class TagaBipedEnv(EnvBase):
         if not np.isfinite(a).all():
             bad = np.argwhere(~np.isfinite(a))[:4].tolist()
             raise ValueError(f"{key!r} has non-finite entries at (env, index) {bad}")
-        low = spec.space.low.detach().cpu().double().numpy().reshape(self.n_envs, -1)
-        high = spec.space.high.detach().cpu().double().numpy().reshape(self.n_envs, -1)
-        return np.clip(a, low, high)
+        if self._bounds is None or self._bounds[0] is not spec:
+            low = spec.space.low.detach().cpu().double().numpy().reshape(self.n_envs, -1)
+            high = spec.space.high.detach().cpu().double().numpy().reshape(self.n_envs, -1)
+            self._bounds = (spec, low, high)
+        return np.clip(a, self._bounds[1], self._bounds[2])
 
     # ------------------------------------------------------------------ reset / step
     def _initial_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -233,9 +252,11 @@ class TagaBipedEnv(EnvBase):
         idx = np.flatnonzero(mask)
         for i in idx:
             q, dq = self._initial_state()
-            self._obs[i] = self.physics[i].reset(q, dq)
+            self.physics[i].reset(q, dq)
         self._steps[idx] = 0
         self._dead[idx] = False
+        for flags in self._last_done:
+            flags[idx] = False
         self._reset_internal(idx)
         zeros = np.zeros(self.n_envs)
         fall = np.zeros(self.n_envs, dtype=bool)
@@ -243,83 +264,95 @@ class TagaBipedEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = self._check_action(tensordict.get("action", None))
-        alive = ~self._dead
+        stepping = ~self._dead
+        partial = tensordict.get("_step", None)  # torchrl's partial steps
+        if partial is not None:
+            stepping &= partial.reshape(self.n_envs).cpu().numpy()
+        alive = stepping.copy()
         blown = np.zeros(self.n_envs, dtype=bool)
         live = [(i, self.physics[i]) for i in np.flatnonzero(alive)]
         c = self.config
-        limit, top = c.blowup_velocity, c.blowup_height
-        for _ in range(c.n_substeps):
-            obs = self._obs
-            tau = self._torques(action, obs)
-            for i, phys in live:
-                if (
-                    c.push_time_s is not None
-                    and 0.0 <= phys.time - c.push_time_s < c.push_duration_s - 1e-12
-                ):
-                    phys.step(tau[i], hip_force=c.push_impulse_ns / c.push_duration_s)
-                else:
-                    phys.step(tau[i])
-            self._advance(action, obs, alive)
+        push_t, push_f = c.push_time_s, c.push_impulse_ns / c.push_duration_s
+        self._begin_interval(action, alive)
+        for k in range(c.n_substeps):
+            tau = self._torques(action, k)
             lost = False
             for i, phys in live:
-                o = phys.observe()
-                if not (np.isfinite(o).all() and np.abs(o[DQ]).max() < limit and o[1] < top):
-                    log.warning("env %d: simulator blow-up at t=%.4f s", i, phys.time)
-                    blown[i], alive[i], self._dead[i] = True, False, True
-                    lost = True
-                else:
-                    obs[i] = o
+                hf = 0.0
+                if push_t is not None and 0.0 <= phys.time - push_t < c.push_duration_s - 1e-12:
+                    hf = push_f
+                if not phys.step(tau[i], True, hf):
+                    lost = self._blow_up(i, blown, alive)
             if lost:
                 live = [(i, p) for i, p in live if alive[i]]
-        self._steps += 1
+        for i, phys in live:
+            if not phys.refresh():
+                self._blow_up(i, blown, alive)
+        self._steps[stepping] += 1
         obs = self._obs
         r_h = rewards.height_term(obs[:, 1], obs[:, 13], obs[:, 15], weight=c.height_weight)
         r_s = rewards.speed_term(obs[:, 6], weight=c.speed_weight)
         fall = (obs[:, 1] < c.fall_height) & ~blown
         terminated = fall | blown
         truncated = (self._steps >= c.max_steps) & ~terminated
+        if not stepping.all():
+            # a sub-env that was not stepped repeats its last output with no reward
+            r_h = np.where(stepping, r_h, 0.0)
+            r_s = np.where(stepping, r_s, 0.0)
+            fall = np.where(stepping, fall, self._last_done[0])
+            terminated = np.where(stepping, terminated, self._last_done[1])
+            truncated = np.where(stepping, truncated, self._last_done[2])
+            blown = np.where(stepping, blown, self._last_done[3])
         if blown.any():
             r_h = np.where(blown, 0.0, r_h)
             r_s = np.where(blown, 0.0, r_s)
+        self._last_done = (fall, terminated, truncated, blown)
         return self._pack(r_h, r_s, r_h + r_s, fall, blown, terminated, truncated)
 
+    def _blow_up(self, i: int, blown: np.ndarray, alive: np.ndarray) -> bool:
+        log.warning("env %d: simulator blow-up at t=%.4f s", i, self.physics[i].time)
+        blown[i], alive[i], self._dead[i] = True, False, True
+        return True
+
     def _pack(self, r_h, r_s, reward, fall, blown, terminated, truncated=None, reset_mask=None):
+        """The output tensordict: every float entry a view of one fresh float32 buffer,
+        every flag a view of one bool buffer (one conversion each, not one per key)."""
         bs, n = self.batch_size, self.n_envs
-        obs = self._obs
-
-        def t(x, k):
-            return torch.as_tensor(
-                np.asarray(x, dtype=np.float32).reshape(*bs, k), device=self.device
-            )
-
-        def b(x):
-            return torch.as_tensor(np.asarray(x, dtype=bool).reshape(*bs, 1), device=self.device)
-
+        extra = self._extra_obs()
+        if self._layout is None:
+            self._layout = [*_BODY_FLOATS, *((k, v.shape[-1]) for k, v in extra.items())]
+        buf = np.empty((n, sum(k for _, k in self._layout)), dtype=np.float32)
+        buf[:, :_N_OBS_COLS] = self._obs[:, _OBS_COLS]
+        buf[:, _N_OBS_COLS] = self._steps * self.config.control_dt
+        buf[:, _N_OBS_COLS + 1] = r_h
+        buf[:, _N_OBS_COLS + 2] = r_s
+        buf[:, _N_OBS_COLS + 3] = reward
+        col = _N_OBS_COLS + 4
+        for v in extra.values():
+            buf[:, col : col + v.shape[-1]] = v
+            col += v.shape[-1]
         if truncated is None:
             truncated = np.zeros(n, dtype=bool)
-        data = {
-            "hip_pos": t(obs[:, 0:2], 2),
-            "hip_vel": t(obs[:, DQ][:, 0:2], 2),
-            "theta": t(obs[:, 2:6], 4),
-            "dtheta": t(obs[:, 8:12], 4),
-            "foot_height": t(obs[:, [13, 15]], 2),
-            "contact": t(obs[:, CONTACT], 2),
-            "grf": t(obs[:, GRF], 4),
-            "time": t(self._steps * self.config.control_dt, 1),
-            "reward_height": t(r_h, 1),
-            "reward_speed": t(r_s, 1),
-            "fall": b(fall),
-            "nonfinite": b(blown),
-            "terminated": b(terminated),
-            "truncated": b(truncated),
-            "done": b(np.asarray(terminated) | np.asarray(truncated)),
-        }
-        if reset_mask is None:
-            data["reward"] = t(reward, 1)
-        out = TensorDict(data, batch_size=bs, device=self.device)
-        for k, v in self._extra_obs().items():
-            out.set(k, t(v, v.shape[-1]))
-        return out
+        flags = np.empty((n, 5), dtype=bool)
+        flags[:, 0], flags[:, 1], flags[:, 2] = fall, blown, terminated
+        flags[:, 3] = truncated
+        flags[:, 4] = flags[:, 2] | flags[:, 3]
+        floats = torch.from_numpy(buf).reshape(*bs, -1)
+        bools = torch.from_numpy(flags).reshape(*bs, 5)
+        if self.device != floats.device:
+            floats, bools = floats.to(self.device), bools.to(self.device)
+        data = dict(
+            zip((k for k, _ in self._layout), floats.split([k for _, k in self._layout], -1))
+        )
+        data.update(zip(_FLAG_KEYS, bools.split(1, -1)))
+        if reset_mask is not None:
+            del data["reward"]
+        nested: dict = {}
+        for k in list(data):
+            if isinstance(k, tuple):
+                nested.setdefault(k[0], {})[k[1]] = data.pop(k)
+        data.update(nested)
+        return TensorDict(data, batch_size=bs, device=self.device)
 
     # ------------------------------------------------------------------ misc
     def render(self, index: int = 0, **kwargs) -> np.ndarray:

@@ -35,6 +35,8 @@ import numpy as np
 import pybullet
 from pybullet_utils import bullet_client
 
+from cpgrl.envs import kernels
+
 log = logging.getLogger(__name__)
 
 # Body (spec section 1), SI units.
@@ -65,6 +67,8 @@ DQ = slice(6, 12)  # their rates
 FOOT = slice(12, 16)  # (x_r, z_r, x_l, z_l)
 GRF = slice(16, 20)  # (Fx_r, Fz_r, Fx_l, Fz_l)
 CONTACT = slice(20, 22)  # (c_r, c_l), 0.0 or 1.0
+
+_NO_TORQUE = np.zeros(6)
 
 # Reference initial condition (spec section 5), theta convention.
 REFERENCE_Q0 = (0.0, 1.09, -0.05 * math.pi, 0.07 * math.pi, -0.05 * math.pi, 0.07 * math.pi)
@@ -143,13 +147,16 @@ class BipedPhysics:
 
     Usage per physics step: ``obs = phys.observe()`` (kinematics, ground forces and
     contacts of the current state, cached until the next step), then
-    ``phys.step(torques)``.
+    ``phys.step(torques)``. The per-step arithmetic is compiled
+    (:mod:`cpgrl.envs.kernels`); a step costs three PyBullet calls and one kernel call.
 
     Args:
         config: the :class:`PhysicsConfig`.
+        out: optional float64 array of shape ``(22,)`` that receives the measurement
+            vector (a batched env passes a row of its own matrix, so nothing is copied).
     """
 
-    def __init__(self, config: PhysicsConfig | None = None):
+    def __init__(self, config: PhysicsConfig | None = None, out: np.ndarray | None = None):
         self.config = config or PhysicsConfig()
         c = self.config
         with _quiet_stdout():  # pybullet prints "argv[0]=" on every connect
@@ -184,8 +191,25 @@ class BipedPhysics:
         self._set_motors = p.setJointMotorControlArray
         self._step = p.stepSimulation
         self._ext_force = p.applyExternalForce
-        self._anchor = [math.nan, math.nan]
-        self._obs: np.ndarray | None = None
+        self._params = np.zeros(kernels.N_PARAMS)
+        self._params[[kernels.P_KG, kernels.P_BG, kernels.P_B1, kernels.P_B2]] = (
+            c.kg, c.bg, c.b1, c.b2)  # fmt: skip
+        self._params[[kernels.P_BK, kernels.P_KK]] = (c.bk, c.kk)
+        self._params[kernels.P_KNEE_TORQUE] = float(c.knee == "torque")
+        self._params[kernels.P_GROUND_JOINT] = float(c.ground_force == "joint")
+        self._params[[kernels.P_L1, kernels.P_L2]] = (THIGH_LENGTH, SHANK_LENGTH)
+        self._anchor = np.full(2, math.nan)
+        self._obs = np.zeros(OBS_SIZE) if out is None else out
+        if self._obs.shape != (OBS_SIZE,) or self._obs.dtype != np.float64:
+            raise ValueError(f"out must be a float64 array of shape ({OBS_SIZE},)")
+        self.applied = np.zeros(6)  # model torques of the last step (ankles gated)
+        self._scratch = np.zeros(6)
+        self._gate = True
+        self._params[kernels.P_GATE_ANKLE] = 1.0
+        self.set_blowup_limits()
+        self._external = c.ground_force == "external"
+        self._dt = c.dt
+        self._fresh = False  # does self._obs describe the current state?
         self.time = 0.0
         self.reset()
 
@@ -200,53 +224,48 @@ class BipedPhysics:
         joint_dq = (dq[0], dq[1], dq[2], dq[4] - dq[2], dq[3], dq[5] - dq[3])
         for j, qj, dqj in zip(self.joints, joint_q, joint_dq):
             self._p.resetJointState(self.body, j, qj, dqj)
-        self._anchor = [math.nan, math.nan]
-        self._obs = None
+        self._anchor[:] = math.nan
+        self.applied[:] = 0.0
+        self._fresh = False
         self.time = 0.0
         return self.observe()
 
-    def observe(self) -> np.ndarray:
-        """Measurement vector of the current state (layout ``OBS_FIELDS``).
+    def _kernel(self, tr, hip_force: float, applied: np.ndarray) -> tuple:
+        """Read the joint states and run :func:`kernels.body_substep` on them."""
+        (x, dx, _, _), (z, dz, _, _), (a, da, _, _), (b, db, _, _), (e, de, _, _), (
+            f, df, _, _) = self._get_states(self.body, self.joints)  # fmt: skip
+        return kernels.body_substep(
+            x, dx, z, dz, a, da, b, db, e, de, f, df, tr, hip_force, self._anchor,
+            self._obs, applied, self._params,
+        )  # fmt: skip
 
-        Computes the foot kinematics and the spec's ground forces and updates the
-        anchors (a foot is anchored where it first went below ground). Cached until the
-        next :meth:`step`, so calling it twice is free and anchors are set once.
+    def set_blowup_limits(self, v_limit: float = math.inf, z_limit: float = math.inf) -> None:
+        """A velocity of magnitude ``v_limit`` (m/s or rad/s) or a hip above ``z_limit`` (m)
+        counts as a simulator blow-up, as a non-finite state always does."""
+        self._params[kernels.P_V_LIMIT] = v_limit
+        self._params[kernels.P_Z_LIMIT] = z_limit
+
+    def refresh(self) -> bool:
+        """Recompute the measurement vector of the current state (kinematics, ground
+        forces and contacts; the anchors are set where a foot first went below ground).
+
+        Returns False, leaving the last measurement in place, when the state is a
+        blow-up (see :meth:`set_blowup_limits`).
         """
-        if self._obs is not None:
-            return self._obs
-        c = self.config
-        js = self._get_states(self.body, self.joints)
-        x, z, qh_r, qk_r, qh_l, qk_l = (s[0] for s in js)
-        dx, dz, dqh_r, dqk_r, dqh_l, dqk_l = (s[1] for s in js)
-        tt = (qh_r, qh_l)
-        ts = (qh_r + qk_r, qh_l + qk_l)
-        dtt = (dqh_r, dqh_l)
-        dts = (dqh_r + dqk_r, dqh_l + dqk_l)
-        out = [x, z, tt[0], tt[1], ts[0], ts[1], dx, dz, dtt[0], dtt[1], dts[0], dts[1]]
-        feet, grf, contact = [], [], []
-        for leg in (0, 1):
-            st, ct = math.sin(tt[leg]), math.cos(tt[leg])
-            ss, cs = math.sin(ts[leg]), math.cos(ts[leg])
-            fx = x - THIGH_LENGTH * st - SHANK_LENGTH * ss
-            fz = z - THIGH_LENGTH * ct - SHANK_LENGTH * cs
-            dfx = dx - THIGH_LENGTH * ct * dtt[leg] - SHANK_LENGTH * cs * dts[leg]
-            dfz = dz + THIGH_LENGTH * st * dtt[leg] + SHANK_LENGTH * ss * dts[leg]
-            if fz < 0.0:
-                if self._anchor[leg] != self._anchor[leg]:  # nan: first step below ground
-                    self._anchor[leg] = fx
-                gx = -c.kg * (fx - self._anchor[leg]) - c.bg * dfx
-                gz = -c.kg * fz + c.bg * max(0.0, -dfz)
-            else:
-                self._anchor[leg] = math.nan
-                gx = gz = 0.0
-            feet += (fx, fz)
-            grf += (gx, gz)
-            contact.append(1.0 if gz > 0.0 else 0.0)
-        self._obs = np.array(out + feet + grf + contact)
+        ok = self._kernel(_NO_TORQUE, 0.0, self._scratch)[0]
+        self._fresh = ok
+        return ok
+
+    def observe(self) -> np.ndarray:
+        """Measurement vector of the current state (layout ``OBS_FIELDS``); NaN where the
+        state is a blow-up. Cached until the next :meth:`step`, so calling it twice is
+        free and anchors are set once."""
+        if not self._fresh and not self.refresh():
+            self._obs[:] = math.nan
         return self._obs
 
     # ------------------------------------------------------------------ dynamics
-    def step(self, torques, gate_ankle: bool = True, hip_force: float = 0.0) -> None:
+    def step(self, torques, gate_ankle: bool = True, hip_force: float = 0.0) -> bool:
         """Advance one physics step with the six model torques ``(Tr1, ..., Tr6)``.
 
         Args:
@@ -255,45 +274,23 @@ class BipedPhysics:
             gate_ankle: multiply the ankle torques by the contact flags (the model: the
                 ankle acts only in stance). Pass ``False`` to apply them as given.
             hip_force: an external horizontal force on the hip (N, + forward), e.g. a push.
+
+        Returns:
+            True; False, with no step taken, when the current state is a blow-up (see
+            :meth:`set_blowup_limits`).
         """
-        c = self.config
-        o = self.observe()
-        tr = [float(t) for t in torques]
-        if gate_ankle:
-            tr[4] *= o[20]
-            tr[5] *= o[21]
-        forces = [float(hip_force), 0.0]
-        joint_tau = []
-        for leg in (0, 1):
-            th_t, th_s = o[2 + leg], o[4 + leg]
-            dth_t, dth_s = o[8 + leg], o[10 + leg]
-            q_tt = tr[leg] + tr[2 + leg] - c.b1 * abs(th_t) * dth_t
-            q_ts = -tr[2 + leg] - tr[4 + leg]
-            # Knee: D = th_thigh - th_shank (> 0 hyper-extension); K acts +K on the
-            # shank and -K on the thigh.
-            d_hyper = th_t - th_s
-            dd = dth_t - dth_s
-            k = c.b2 * dd
-            if c.knee == "torque":
-                k += c.bk * max(0.0, d_hyper) * dd + (c.kk if d_hyper > 0.0 else 0.0)
-            q_tt -= k
-            q_ts += k
-            if c.ground_force == "joint":
-                gx, gz = o[16 + 2 * leg], o[17 + 2 * leg]
-                if gx != 0.0 or gz != 0.0:
-                    # Jacobian transpose of the foot point: exactly a force at the foot.
-                    forces[0] += gx
-                    forces[1] += gz
-                    q_tt += THIGH_LENGTH * (-gx * math.cos(th_t) + gz * math.sin(th_t))
-                    q_ts += SHANK_LENGTH * (-gx * math.cos(th_s) + gz * math.sin(th_s))
-            joint_tau += (q_tt + q_ts, q_ts)  # hip joint, knee joint
-        self._set_motors(
-            self.body,
-            self.joints,
-            pybullet.TORQUE_CONTROL,
-            forces=[forces[0], forces[1], joint_tau[0], joint_tau[1], joint_tau[2], joint_tau[3]],
-        )
-        if c.ground_force == "external":
+        if type(torques) is not np.ndarray or torques.dtype != np.float64:
+            torques = np.asarray(torques, dtype=np.float64)
+        if gate_ankle != self._gate:
+            self._gate = bool(gate_ankle)
+            self._params[kernels.P_GATE_ANKLE] = float(self._gate)
+        ok, *forces = self._kernel(torques, hip_force, self.applied)
+        if not ok:
+            self._fresh = False
+            return False
+        self._set_motors(self.body, self.joints, pybullet.TORQUE_CONTROL, forces=forces)
+        if self._external:
+            o = self._obs
             for leg, link in ((0, self.joints[3]), (1, self.joints[5])):
                 gx, gz = o[16 + 2 * leg], o[17 + 2 * leg]
                 if gx != 0.0 or gz != 0.0:
@@ -305,8 +302,9 @@ class BipedPhysics:
                         pybullet.WORLD_FRAME,
                     )
         self._step()
-        self._obs = None
-        self.time += c.dt
+        self._fresh = False
+        self.time += self._dt
+        return True
 
     # ------------------------------------------------------------------ accessors
     def hip_position(self) -> np.ndarray:

@@ -18,6 +18,8 @@ episode end):
 * Inside a control interval body and CPG are integrated together at the physics step:
   the torques come from the CPG outputs ``y`` of the current state, then the CPG takes one
   step (explicit Euler or RK4) with the held action. The CPG starts at ``u = v = 0``.
+  Since the held action is all the CPG sees, its whole interval is integrated first
+  (:func:`cpgrl.envs.kernels.cpg_interval`) and the body then steps through the torques.
 """
 
 from __future__ import annotations
@@ -29,8 +31,9 @@ from torchrl.data import Bounded, Composite, Unbounded
 
 from cpgrl.cpg import matsuoka
 from cpgrl.cpg.network import CPGConfig
+from cpgrl.envs import kernels
 from cpgrl.envs.biped_env import BipedEnvConfig, TagaBipedEnv
-from cpgrl.envs.reference import torques_from_outputs
+from cpgrl.envs.reference import TORQUE_MATRIX
 
 
 @dataclass
@@ -70,12 +73,10 @@ class VirtualBipedEnv(TagaBipedEnv):
         self.cpg_config = cpg or CPGConfig()
         n = int(np.prod(batch_size)) if len(batch_size) else 1
         self._cpg_params = self.cpg_config.arrays()
-        self._stepper = {"euler": matsuoka.euler_step, "rk4": matsuoka.rk4_step}[
-            self.cpg_config.integrator
-        ]
         self._u = np.zeros((n, matsuoka.N_NEURONS))
         self._v = np.zeros((n, matsuoka.N_NEURONS))
         self._tau = np.zeros((n, 6))
+        self._tau_seq = np.zeros((config.n_substeps, n, 6))
         super().__init__(config, batch_size=batch_size, seed=seed, device=device)
 
     def _make_action_spec(self):
@@ -94,17 +95,17 @@ class VirtualBipedEnv(TagaBipedEnv):
             "torques": Unbounded(shape=(*bs, 6)),
         }
 
-    def _torques(self, action, obs):
-        tau = torques_from_outputs(matsuoka.relu(self._u))
-        self._tau[:] = tau
-        self._tau[:, 4:] *= obs[:, 20:22]  # what the body feels: ankles in stance only
-        return tau
+    def _begin_interval(self, action, alive):
+        # The CPG does not see the body inside an interval (u is held), so its whole
+        # interval is integrated at once: the torques of every physics step.
+        kernels.cpg_interval(
+            self._u, self._v, action, alive, self.config.physics.dt, self.config.n_substeps,
+            *self._cpg_params, TORQUE_MATRIX, self.cpg_config.integrator == "rk4",
+            self._tau_seq,
+        )  # fmt: skip
 
-    def _advance(self, action, obs, alive):
-        u, v = self._stepper(self._u, self._v, action, self.config.physics.dt, *self._cpg_params)
-        # in place: an EnvBase is an nn.Module, whose attribute assignment is slow
-        self._u[alive] = u[alive]
-        self._v[alive] = v[alive]
+    def _torques(self, action, k):
+        return self._tau_seq[k]
 
     def _reset_internal(self, idx):
         self._u[idx] = 0.0
@@ -112,6 +113,8 @@ class VirtualBipedEnv(TagaBipedEnv):
         self._tau[idx] = 0.0
 
     def _extra_obs(self) -> dict:
+        for i, phys in enumerate(self.physics):
+            self._tau[i] = phys.applied
         o = self._obs
         s = matsuoka.sensors(o[:, 2:6], o[:, 8:12], o[:, 20:22])
         return {

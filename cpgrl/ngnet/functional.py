@@ -25,8 +25,8 @@ def augment(x: torch.Tensor) -> torch.Tensor:
 def mahalanobis_sq(x, mu, prec):
     """``(x - mu_i)^T Sigma_i^-1 (x - mu_i)``: x ``(B, N)``, mu ``(M, N)``, prec
     ``(M, N, N)`` -> ``(B, M)``."""
-    d = x[:, None, :] - mu[None]  # (B, M, N)
-    return torch.einsum("bmn,mnk,bmk->bm", d, prec, d)
+    d = (x[:, None, :] - mu[None]).transpose(0, 1)  # (M, B, N)
+    return (d * (d @ prec)).sum(-1).transpose(0, 1)  # prec is symmetric
 
 
 def log_gaussian(x, mu, prec, logdet_cov, alive, maha=None):
@@ -46,13 +46,13 @@ def normalized_activations(x, mu, prec, logdet_cov, alive):
 
 def unit_outputs(x, w):
     """``q_i(x) = W~_i x~``: x ``(B, N)``, w ``(M, D, N + 1)`` -> ``(B, M, D)``."""
-    return torch.einsum("mdk,bk->bmd", w, augment(x))
+    return (augment(x) @ w.reshape(-1, w.shape[-1]).T).reshape(len(x), *w.shape[:2])
 
 
 def predict(x, mu, prec, logdet_cov, w, alive):
     """The NGnet output ``y(x)``, ``(B, D)``."""
     act = normalized_activations(x, mu, prec, logdet_cov, alive)
-    return torch.einsum("bm,bmd->bd", act, unit_outputs(x, w))
+    return (act[:, None, :] @ unit_outputs(x, w))[:, 0]
 
 
 def log_joint(x, y, mu, prec, logdet_cov, w, sigma2, alive, lg=None, q=None):
@@ -83,6 +83,7 @@ def grad_input(x, mu, prec, logdet_cov, w, alive):
     act = normalized_activations(x, mu, prec, logdet_cov, alive)  # (B, M)
     q = unit_outputs(x, w)[..., 0]  # (B, M)
     big_q = (act * q).sum(-1, keepdim=True)
-    pd = torch.einsum("mnk,bmk->bmn", prec, x[:, None, :] - mu[None])  # Sigma^-1 (x - mu)
+    d = (x[:, None, :] - mu[None]).transpose(0, 1)  # (M, B, N)
+    pd = (d @ prec).transpose(0, 1)  # Sigma^-1 (x - mu), (B, M, N); prec is symmetric
     lin = w[:, 0, :-1]  # (M, N)
-    return torch.einsum("bm,bmn->bn", act, lin[None] - (q - big_q)[..., None] * pd)
+    return (act[:, None, :] @ (lin[None] - (q - big_q)[..., None] * pd))[:, 0]

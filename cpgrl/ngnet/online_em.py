@@ -21,9 +21,11 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 
 from cpgrl.ngnet import functional as F
+from cpgrl.ngnet import kernels
 
 
 # ---------------------------------------------------------------------- eta schedules
@@ -74,33 +76,9 @@ def eta_sequence(
     return etas[:n]
 
 
-# ---------------------------------------------------------------------- rank-one algebra
-def sherman_morrison(l, u, s, scale):
-    """Inverse of ``scale * (L^-1 + s u u^T)`` given ``L``, batched over units.
-
-    Args:
-        l: ``(M, K, K)`` current inverses; u: ``(M, K)``; s: ``(M,)`` weights >= 0;
-        scale: ``(M,)`` or float, the factor multiplying the whole matrix.
-
-    Returns:
-        ``(L_new, log(1 + s u^T L u))``, the latter for the determinant lemma.
-    """
-    lu = torch.einsum("mij,mj->mi", l, u)
-    denom = 1.0 + s * (u * lu).sum(-1)
-    l_new = l - (s / denom)[:, None, None] * lu[:, :, None] * lu[:, None, :]
-    if torch.is_tensor(scale):
-        l_new = l_new / scale[:, None, None]
-    elif scale != 1.0:
-        l_new = l_new / scale
-    return l_new, torch.log(denom)
-
-
 # ---------------------------------------------------------------------- the update
 def _derive(net) -> None:
     """M-step read-out of the statistics: mu, Sigma^-1, log|Sigma|, W~, sigma^2."""
-    n, k = net.in_dim, net.in_dim + 1
-    s1 = net.s1.clamp(min=1e-300)
-    net.mu.copy_(net.sx / s1[:, None])
     if net.config.solver == "direct":
         chol, info = torch.linalg.cholesky_ex(net.c)
         bad = (info != 0) & net.alive
@@ -108,17 +86,12 @@ def _derive(net) -> None:
             chol = torch.where(bad[:, None, None], torch.linalg.cholesky(net.l.inverse()), chol)
         net.l.copy_(torch.cholesky_inverse(chol))
         net.logdet_c.copy_(2 * torch.log(torch.diagonal(chol, dim1=-2, dim2=-1)).sum(-1))
-        net.w.copy_(torch.einsum("mdk,mkj->mdj", net.b, net.l))
-    net.prec.copy_(s1[:, None, None] * net.l[:, :n, :n])
-    net.logdet_cov.copy_(net.logdet_c - k * torch.log(s1))
-    fit = (net.w * net.b).sum((-1, -2))  # Tr(W~ <<x~ y^T>>)
-    sig = (net.syy - fit) / (net.out_dim * s1)
-    net.sigma2.copy_(sig.clamp(min=net.config.sigma2_floor))
-    dead = ~net.alive
-    if dead.any():
-        net.prec[dead] = torch.eye(n, dtype=net.prec.dtype)
-        net.logdet_cov[dead] = 0.0
-        net.sigma2[dead] = 1.0
+        torch.bmm(net.b, net.l, out=net.w)
+    v = _views(net)
+    kernels.derive(
+        v["alive"], v["s1"], v["sx"], v["l"], v["b"], v["w"], v["syy"], v["logdet_c"],
+        v["mu"], v["prec"], v["logdet_cov"], v["sigma2"], net.config.sigma2_floor,
+    )  # fmt: skip
 
 
 def _produce(net, x, y, eta: float) -> int:
@@ -184,23 +157,18 @@ def update(net, x: torch.Tensor, y: torch.Tensor) -> dict:
         diag.update(log_likelihood=float("nan"), units=1, produced=1, max_responsibility=1.0,
                     error=float("nan"))  # fmt: skip
         return diag
-    xb, yb = x[None], y[None]
-    # --- E-step with the current parameters (one Mahalanobis pass serves all three uses)
-    maha = F.mahalanobis_sq(xb, net.mu, net.prec)
-    lg = F.log_gaussian(xb, net.mu, net.prec, net.logdet_cov, alive, maha)
-    q = F.unit_outputs(xb, net.w)
-    p, log_px = F.posterior(
-        xb, yb, net.mu, net.prec, net.logdet_cov, net.w, net.sigma2, alive, lg, q
+    v = _views(net)
+    xn, yn = x.numpy(), y.numpy()
+    # --- E-step with the current parameters (compiled: cpgrl.ngnet.kernels)
+    p = np.empty(net.capacity, dtype=xn.dtype)
+    maha = np.empty(net.capacity, dtype=xn.dtype)
+    log_px, p_max, err = kernels.estep(
+        xn, yn, v["mu"], v["prec"], v["logdet_cov"], v["w"], v["sigma2"], v["alive"], p, maha
     )
-    p = p[0]
-    y_hat = torch.einsum("bm,bmd->bd", torch.softmax(lg, dim=-1), q)[0]
-    err = float(torch.linalg.vector_norm(y - y_hat))
-    diag.update(log_likelihood=float(log_px[0]), max_responsibility=float(p.max()), error=err)
+    diag.update(log_likelihood=log_px, max_responsibility=p_max, error=err)
     # --- unit production: a sample no unit explains
-    dist = torch.sqrt(maha[0] / net.in_dim)
-    dist = dist.masked_fill(~alive, float("inf"))
     if (
-        float(dist.min()) > cfg.produce_distance
+        math.sqrt(maha.min() / net.in_dim) > cfg.produce_distance
         and err > cfg.produce_error
         and n_alive < cfg.max_units
     ):
@@ -209,60 +177,47 @@ def update(net, x: torch.Tensor, y: torch.Tensor) -> dict:
     else:
         # eta(1) = 1 only ever meets an empty net (the first sample makes the first unit);
         # units that exist before that (e.g. loaded) get at most half the weight
-        _accumulate(net, x, y, p * alive, min(eta, 0.5))
+        kernels.accumulate(
+            xn, yn, p, min(eta, 0.5), cfg.alpha, cfg.solver == "recursive", v["alive"],
+            v["mu"], v["s1"], v["sx"], v["c"], v["b"], v["syy"], v["l"], v["w"],
+            v["logdet_c"], v["pending"],
+        )  # fmt: skip
+        if cfg.solver == "recursive" and cfg.alpha > 0 and t % cfg.ridge_every == 0:
+            apply_ridge(net)
     # --- M-step
     _derive(net)
     # --- unit deletion: <<1>> below threshold for longer than the memory
-    alive = net.alive
-    n_alive = int(alive.sum())
-    low = alive & (net.s1 < cfg.delete_threshold / max(n_alive, 1))
-    net.low_count.copy_(torch.where(low, net.low_count + 1, torch.zeros_like(net.low_count)))
     patience = cfg.delete_patience
-    kill = low & (net.low_count > patience) & (net.age > patience)
-    if kill.any() and n_alive - int(kill.sum()) >= 1:
+    kills = kernels.deletion_candidates(
+        v["alive"], v["s1"], v["low_count"], v["age"], cfg.delete_threshold, patience
+    )
+    if kills and n_alive - kills >= 1:
+        kill = net.alive & (net.low_count > patience) & (net.age > patience)
         net.alive[kill] = False
         net.reset_units(kill)
-        diag["deleted"] = int(kill.sum())
+        diag["deleted"] = kills
         _derive(net)
-    net.age += net.alive.long()
-    diag["units"] = int(net.alive.sum())
+    v["age"] += v["alive"]
+    diag["units"] = int(v["alive"].sum())
     return diag
 
 
-def _accumulate(net, x, y, p, eta: float) -> None:
-    """Discounted statistics and (recursive solver) the inverse and regressors."""
-    cfg = net.config
-    n = net.in_dim
-    xt = F.augment(x[None])[0]  # (K,)
-    alive = net.alive
-    w = eta * p  # (M,), zero for dead units
-    # dead units keep their (identity) statistics untouched
-    keep = torch.where(
-        alive, torch.as_tensor(1.0 - eta, dtype=x.dtype), torch.ones((), dtype=x.dtype)
-    )
-    dev = ((x[None] - net.mu) ** 2).sum(-1) / n  # |x - mu_i|^2 / N with the old means
-    ridge = cfg.alpha * dev * w  # (M,)
-    net.s1.mul_(keep).add_(w)
-    net.sx.mul_(keep[:, None]).add_(w[:, None] * x[None])
-    net.c.mul_(keep[:, None, None]).add_(w[:, None, None] * torch.outer(xt, xt)[None])
-    idx = torch.arange(n)
-    net.c[:, idx, idx] += ridge[:, None]
-    net.b.mul_(keep[:, None, None]).add_(w[:, None, None] * y[None, :, None] * xt[None, None, :])
-    net.syy.mul_(keep).add_(w * (y**2).sum())
-    if cfg.solver != "recursive":
-        return
-    k = n + 1
-    u = xt[None].expand(net.capacity, k)
-    resid = y[None] - torch.einsum("mdk,k->md", net.w, xt)  # (M, D), old regressors
-    l, logd = sherman_morrison(net.l, u, w / keep, keep)
-    # recursive least squares: W~(t) = W~ + w (y - W~ x~) x~^T L(t)
-    net.w.add_(torch.einsum("md,mk->mdk", w[:, None] * resid, torch.einsum("mkj,j->mk", l, xt)))
-    net.l.copy_(l)
-    net.logdet_c.add_(k * torch.log(keep) + logd)
-    # the ridge, applied to L every ``ridge_every`` samples (exactly: C already has it)
-    net.pending.mul_(keep).add_(ridge)
-    if cfg.alpha > 0 and int(net.t) % cfg.ridge_every == 0:
-        apply_ridge(net)
+_BUFFERS = ("alive", "age", "low_count", "s1", "sx", "c", "l", "logdet_c", "b", "syy",
+            "pending", "mu", "prec", "logdet_cov", "w", "sigma2")  # fmt: skip
+
+
+def _views(net) -> dict:
+    """Numpy views (shared memory) of the buffers the compiled kernels update in place,
+    cached on the net while each buffer's storage is where its view points
+    (``load_state_dict`` copies into the buffers; ``net.to(...)``, a deep copy or
+    unpickling give new storage, and the views are rebuilt)."""
+    bufs = net._buffers
+    cache = net.__dict__.get("_numpy_views")
+    if cache is not None and all(bufs[k].data_ptr() == a for k, a in cache[0].items()):
+        return cache[1]
+    views = {k: bufs[k].numpy() for k in _BUFFERS}
+    net.__dict__["_numpy_views"] = ({k: v.ctypes.data for k, v in views.items()}, views)
+    return views
 
 
 def apply_ridge(net) -> None:
@@ -281,5 +236,5 @@ def apply_ridge(net) -> None:
     l_new = l - r[:, None, None] * (top.transpose(-1, -2) @ torch.cholesky_solve(top, chol))
     net.l[sel] = 0.5 * (l_new + l_new.transpose(-1, -2))
     net.logdet_c[sel] += 2 * torch.log(torch.diagonal(chol, dim1=-2, dim2=-1)).sum(-1)
-    net.w[sel] = torch.einsum("mdk,mkj->mdj", net.b[sel], net.l[sel])
+    net.w[sel] = net.b[sel] @ net.l[sel]
     net.pending[sel] = 0.0
