@@ -173,3 +173,37 @@ def test_learns_to_walk_from_small_random_gains():
     )
     out = train(state, algo, CPGConfig())
     assert out["walked"] and out["episodes_to_walk"] <= 3000
+
+
+def _noise_free_run(rollout_batch: int, episodes_per_update: int = 3, episodes: int = 6):
+    algo = AlgoConfig(
+        episodes=episodes, actor_lr=0.05, eval_every=10**9, eval_min_gap=10**12,
+        noise_sigma=0.0, noise_min=0.0, rollout_batch=rollout_batch,
+        episodes_per_update=episodes_per_update,
+    )  # fmt: skip
+    env = VirtualEnvConfig(episode_s=0.6)
+    # the raw action as critic input: without noise u - pi(S) would be 0 and teach nothing
+    state = build(env, CPGConfig(), ActorConfig(seed=1), CriticConfig(features=REDUCED), algo, 0)
+    start = [float(g) for g in state.actor.gains.detach()]
+    return state, train(state, algo, CPGConfig()), start
+
+
+def test_batched_rollouts_equal_sequential_episodes():
+    # Without noise every episode of a batch is the same rollout, so a batch of 3 side by
+    # side must teach exactly what 3 sequential episodes per update teach.
+    seq_state, seq, start = _noise_free_run(rollout_batch=1)
+    bat_state, bat, _ = _noise_free_run(rollout_batch=3)
+    assert len(bat["history"]) == len(seq["history"]) == 6
+    for a, b in zip(strip(seq["history"]), strip(bat["history"])):
+        assert a.keys() == b.keys()
+        for k in a:
+            assert a[k] == pytest.approx(b[k], rel=1e-4, abs=1e-6, nan_ok=True), k
+    assert bat["final_gains"] == pytest.approx(seq["final_gains"], rel=1e-4, abs=1e-6)
+    assert max(abs(a - b) for a, b in zip(seq["final_gains"], start)) > 1e-3  # it learned
+    assert torch.allclose(bat_state.critic.net.w, seq_state.critic.net.w, rtol=1e-4, atol=1e-6)
+
+
+def test_rollout_batch_must_divide_episodes_per_update():
+    with pytest.raises(ValueError, match="rollout_batch"):
+        AlgoConfig(rollout_batch=4, episodes_per_update=6)
+    AlgoConfig(rollout_batch=4, episodes_per_update=8)

@@ -239,3 +239,31 @@ def test_constant_lambda_tracks_a_switching_target():
     net.update_many(*stream(3000, 1, seed=2, fn=second))
     after = nmse(net, grid, second(grid))
     assert before < 0.02 and at > 1.0 and after < 0.02, (before, at, after)
+
+
+def test_compiled_e_step_equals_the_torch_formulas():
+    # cpgrl.ngnet.kernels.estep (the update's hot path) against cpgrl.ngnet.functional
+    import numpy as np
+
+    from cpgrl.ngnet import kernels
+
+    net, x, y = trained(dim=3, n=400, max_units=40)
+    assert 2 <= net.n_units < net.capacity  # some dead units too
+    args = (net.mu, net.prec, net.logdet_cov, net.w, net.sigma2, net.alive)
+    xs, ys = stream(20, 3, seed=5, fn=lambda x: torch.cos(x[:, :1]))
+    for xi, yi in zip(xs, ys):
+        p = np.empty(net.capacity)
+        maha = np.empty(net.capacity)
+        log_px, p_max, err = kernels.estep(
+            xi.numpy(), yi.numpy(), *(t.numpy() for t in args), p, maha
+        )
+        p_ref, log_px_ref = F.posterior(xi[None], yi[None], *args[:4], net.sigma2, net.alive)
+        y_hat = F.predict(xi[None], *args[:4], net.alive)[0]
+        maha_ref = F.mahalanobis_sq(xi[None], net.mu, net.prec)[0]
+        np.testing.assert_allclose(p, p_ref[0].numpy(), rtol=1e-9, atol=1e-12)
+        assert log_px == pytest.approx(float(log_px_ref[0]), rel=1e-10)
+        assert p_max == pytest.approx(float(p_ref.max()), rel=1e-10)
+        assert err == pytest.approx(float((yi - y_hat).norm()), rel=1e-9, abs=1e-12)
+        live = net.alive.numpy()
+        np.testing.assert_allclose(maha[live], maha_ref[net.alive].numpy(), rtol=1e-10)
+        assert np.isinf(maha[~live]).all()

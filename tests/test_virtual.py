@@ -123,3 +123,35 @@ def test_bad_action_shape():
     td["action"] = torch.zeros(6)
     with pytest.raises(ValueError, match=r"\(12,\)"):
         env.step(td)
+
+
+def test_partial_steps_freeze_finished_sub_envs():
+    # torchrl's rollout(break_when_all_done=True) passes "_step": a finished sub-env is
+    # not simulated, and its row until the end repeats its last transition.
+    from cpgrl.cpg.matsuoka import TAGA_GAINS
+
+    # env 0 walks, env 1 (zero gains) falls at 0.27 s
+    env = VirtualBipedEnv(VirtualEnvConfig(episode_s=1.0), batch_size=(2,))
+    actors = [FeedbackActor(ActorConfig(gains=list(g))) for g in (TAGA_GAINS, [0.0] * 8)]
+
+    def policy(td):
+        td["action"] = torch.stack([a(td["sensors"][i], td["cpg", "y"][i]) for i, a in
+                                    enumerate(actors)])  # fmt: skip
+        return td
+
+    with torch.no_grad():
+        tds = env.rollout(100, policy=policy, break_when_any_done=False,
+                          break_when_all_done=True)  # fmt: skip
+    done = tds["next", "done"][..., 0]
+    end_fall = int(torch.nonzero(done[1])[0]) + 1
+    assert bool(tds["next", "fall"][1, end_fall - 1]) and end_fall < tds.shape[1]
+    assert tds.shape[1] == 34  # env 0 runs to its 1 s limit (34 steps of 30 ms)
+    assert not bool(done[0, :-1].any()) and bool(tds["next", "truncated"][0, -1])
+    # the fallen body was frozen: its physics clock stopped at the fall
+    assert env.physics[1].time == pytest.approx(end_fall * 0.03)
+    assert env.physics[0].time == pytest.approx(34 * 0.03)
+    # and its part of the batch equals the same controller alone
+    single = VirtualBipedEnv(VirtualEnvConfig(episode_s=1.0))
+    alone = single.rollout(100, policy=make_actor_module(actors[1]))
+    assert len(alone) == end_fall
+    assert torch.equal(alone["next", "hip_pos"], tds["next", "hip_pos"][1, :end_fall])

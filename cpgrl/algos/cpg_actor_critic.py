@@ -56,6 +56,12 @@ class AlgoConfig:
         critic_warmup: episodes of critic learning before the actor moves.
         episodes_per_update: average the actor gradient over this many episodes (each
             with the critic as it was after that episode) before one optimiser step.
+        rollout_batch: roll this many episodes out side by side (one batched env of as
+            many PyBullet clients, the same actor, each its own noise), then learn from
+            them in turn: the critic's on-line EM over each episode and its actor
+            gradient, as for sequential episodes. ``episodes_per_update`` must be a
+            multiple of it (the actor cannot change inside a batch). 1 (the default,
+            the paper's loop) rolls out one episode at a time.
         eval_every: run the walk test every this many episodes, and also after any
             episode that reaches the time limit (at most once per ``eval_min_gap``).
         stop_on_walk: end training at the first passed walk test.
@@ -74,6 +80,7 @@ class AlgoConfig:
     grad_at: str = "executed"
     critic_warmup: int = 0
     episodes_per_update: int = 1
+    rollout_batch: int = 1
     eval_every: int = 100
     eval_min_gap: int = 10
     stop_on_walk: bool = False
@@ -92,6 +99,13 @@ class AlgoConfig:
             raise ValueError("algo.episodes must be >= 0")
         if self.episodes_per_update < 1:
             raise ValueError("algo.episodes_per_update must be >= 1")
+        if self.rollout_batch < 1 or self.episodes_per_update % self.rollout_batch:
+            raise ValueError(
+                f"algo.rollout_batch ({self.rollout_batch}) must be >= 1 and divide "
+                f"algo.episodes_per_update ({self.episodes_per_update}): the actor is "
+                "updated only between batches; set algo.episodes_per_update="
+                f"{max(self.rollout_batch, 1)} for one update per batch"
+            )
 
 
 class FlexorNoise(nn.Module):
@@ -255,7 +269,8 @@ def build(env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, actor_cfg: ActorConfig,
           critic_cfg: CriticConfig, algo: AlgoConfig, seed: int) -> TrainState:  # fmt: skip
     """Construct a fresh run: env, actor, critic, optimiser, noise (all seeded)."""
     torch.manual_seed(seed)
-    env = VirtualBipedEnv(env_cfg, cpg_cfg, seed=seed)
+    bs = (algo.rollout_batch,) if algo.rollout_batch > 1 else ()
+    env = VirtualBipedEnv(env_cfg, cpg_cfg, batch_size=bs, seed=seed)
     actor = FeedbackActor(actor_cfg)
     critic = QCritic(critic_cfg)
     params = [p for p in actor.parameters() if p.requires_grad]
@@ -295,69 +310,43 @@ def train(
     loss_fn = CPGActorLoss(actor, critic, algo.grad_normalize, algo.grad_at)
     policy = exploration_policy(actor, state.noise)
     max_steps = env.config.max_steps
+    n_batch = algo.rollout_batch
     while state.episode < algo.episodes:
-        ep = state.episode
         t0 = time.perf_counter()
-        # --- phase 1: roll out one episode with the actor fixed, plus exploration noise
+        # --- phase 1: roll out episodes with the actor fixed, plus exploration noise
         with torch.no_grad():
-            td = env.rollout(max_steps, policy=policy)
-        last = td[-1]["next"]
-        z_last = None
-        if not bool(last["terminated"]):
-            with torch.no_grad():
-                nxt = policy(last.clone())
-            z_last = critic.features(nxt).double()
-        # critic: on-line EM over the episode in time order
-        cstats = critic_pass(critic, td, z_last, algo.gamma, algo.nstep)
-        # --- phase 2: actor step on the saved trajectory
-        lstats = {"q_mean": float("nan"), "dq_du_norm": float("nan")}
-        if ep >= algo.critic_warmup:
-            k = algo.episodes_per_update
-            losses = loss_fn(td)
-            (losses["loss_actor"] / k).backward()  # gradients accumulate over k episodes
-            if (ep - algo.critic_warmup + 1) % k == 0:
-                state.optimizer.step()
-                state.optimizer.zero_grad()
-                actor.clip_()
-            lstats = {k: float(losses[k]) for k in ("q_mean", "dq_du_norm")}
-        state.noise.sigma = max(algo.noise_min, state.noise.sigma * algo.noise_decay)
-        # --- metrics
-        hip_x = td["next", "hip_pos"][:, 0]
-        length = float(td["next", "time"][-1])
-        m = {
-            "episode": ep,
-            "return": float(td["next", "reward"].sum()),
-            "distance_m": float(hip_x[-1] - td["hip_pos"][0, 0]),
-            "episode_length_s": length,
-            "fell": bool(last["terminated"]),
-            **cstats,
-            **lstats,
-            "noise_sigma": state.noise.sigma,
-            **{f"a{i + 1}": float(g) for i, g in enumerate(actor.gains.detach())},
-        }
-        survived = not m["fell"]
-        due = (ep + 1) % algo.eval_every == 0
-        if due or (survived and ep - state.last_eval >= algo.eval_min_gap):
-            ev = evaluate_walk(env.config, cpg_cfg, actor, criterion)
-            state.last_eval = ep
-            m.update(eval_walks=ev["walks"], eval_distance_m=ev["distance_m"],
-                     eval_speed_mps=ev["mean_speed_mps"], eval_time_s=ev["time_survived_s"])  # fmt: skip
-            if ev["walks"] and state.first_walk is None:
-                state.first_walk = ep + 1  # episodes of learning before the passed test
-                state.first_walk_gains = [float(g) for g in actor.gains.detach()]
-                log.info("walks after %d episodes: gains %s", ep + 1, actor.gains.tolist())
-        m["wall_s"] = time.perf_counter() - t0
-        state.history.append(m)
-        state.episode = ep + 1
-        if logger is not None:
-            for k, v in m.items():
-                if isinstance(v, (int, float, bool)) and k != "episode" and v is not None:
-                    fv = float(v)
-                    if math.isfinite(fv):
-                        logger.log_scalar(k, fv, step=ep)
-        if progress is not None:
-            progress(m)
-        if checkpoint is not None and state.episode % algo.checkpoint_every == 0:
+            if n_batch == 1:
+                episodes = [env.rollout(max_steps, policy=policy)]
+            else:  # side by side; a finished sub-env waits (torchrl's partial steps)
+                tds = env.rollout(max_steps, policy=policy, break_when_any_done=False,
+                                  break_when_all_done=True)  # fmt: skip
+                done = tds["next", "done"][..., 0]
+                ends = [int(torch.nonzero(d)[0]) + 1 if d.any() else len(d) for d in done]
+                episodes = [tds[j, :end] for j, end in enumerate(ends)]
+        wall_rollout = (time.perf_counter() - t0) / len(episodes)
+        start = state.episode
+        any_survived = any(not bool(td[-1]["next", "terminated"]) for td in episodes)
+        for td in episodes:
+            if state.episode >= algo.episodes:
+                break
+            t1 = time.perf_counter()
+            m = _learn(state, algo, loss_fn, policy, td, cpg_cfg, criterion, any_survived)
+            m["wall_s"] = wall_rollout + time.perf_counter() - t1
+            state.history.append(m)
+            state.episode += 1
+            if logger is not None:
+                for k, v in m.items():
+                    if isinstance(v, (int, float, bool)) and k != "episode" and v is not None:
+                        fv = float(v)
+                        if math.isfinite(fv):
+                            logger.log_scalar(k, fv, step=m["episode"])
+            if progress is not None:
+                progress(m)
+            if algo.stop_on_walk and state.first_walk is not None:
+                break
+        # checkpoints only between batches (a resumed run then re-rolls nothing)
+        every = algo.checkpoint_every
+        if checkpoint is not None and state.episode // every > start // every:
             checkpoint(state)
         if algo.stop_on_walk and state.first_walk is not None:
             break
@@ -371,3 +360,62 @@ def train(
         "first_walk_gains": state.first_walk_gains,
         "history": state.history,
     }
+
+
+def _learn(state: TrainState, algo: AlgoConfig, loss_fn: CPGActorLoss, policy, td,
+           cpg_cfg: CPGConfig, criterion: WalkCriterion, batch_survived: bool) -> dict:  # fmt: skip
+    """Learn from one rolled-out episode: the critic's pass, the actor's gradient (and
+    step, at the end of an ``episodes_per_update`` group), the walk test when due (at
+    the end of a batch of rollouts: when it crossed a multiple of ``eval_every``, or
+    when an episode of the batch (``batch_survived``) reached the time limit).
+    Returns the episode's metrics."""
+    ep = state.episode
+    actor, critic = state.actor, state.critic
+    last = td[-1]["next"]
+    z_last = None
+    if not bool(last["terminated"]):
+        with torch.no_grad():
+            nxt = policy(last.clone())
+        z_last = critic.features(nxt).double()
+    # critic: on-line EM over the episode in time order
+    cstats = critic_pass(critic, td, z_last, algo.gamma, algo.nstep)
+    # --- phase 2: actor step on the saved trajectory
+    lstats = {"q_mean": float("nan"), "dq_du_norm": float("nan")}
+    if ep >= algo.critic_warmup:
+        k = algo.episodes_per_update
+        losses = loss_fn(td)
+        (losses["loss_actor"] / k).backward()  # gradients accumulate over k episodes
+        if (ep - algo.critic_warmup + 1) % k == 0:
+            state.optimizer.step()
+            state.optimizer.zero_grad()
+            actor.clip_()
+        lstats = {k: float(losses[k]) for k in ("q_mean", "dq_du_norm")}
+    state.noise.sigma = max(algo.noise_min, state.noise.sigma * algo.noise_decay)
+    # --- metrics
+    hip_x = td["next", "hip_pos"][:, 0]
+    length = float(td["next", "time"][-1])
+    m = {
+        "episode": ep,
+        "return": float(td["next", "reward"].sum()),
+        "distance_m": float(hip_x[-1] - td["hip_pos"][0, 0]),
+        "episode_length_s": length,
+        "fell": bool(last["terminated"]),
+        **cstats,
+        **lstats,
+        "noise_sigma": state.noise.sigma,
+        **{f"a{i + 1}": float(g) for i, g in enumerate(actor.gains.detach())},
+    }
+    # with a batch of rollouts the actor only changes between batches: test there
+    n = algo.rollout_batch
+    due = (ep + 1) % algo.eval_every < n
+    gap_ok = ep - state.last_eval >= algo.eval_min_gap
+    if (ep + 1) % n == 0 and (due or (batch_survived and gap_ok)):
+        ev = evaluate_walk(state.env.config, cpg_cfg, actor, criterion)
+        state.last_eval = ep
+        m.update(eval_walks=ev["walks"], eval_distance_m=ev["distance_m"],
+                 eval_speed_mps=ev["mean_speed_mps"], eval_time_s=ev["time_survived_s"])  # fmt: skip
+        if ev["walks"] and state.first_walk is None:
+            state.first_walk = ep + 1  # episodes of learning before the passed test
+            state.first_walk_gains = [float(g) for g in actor.gains.detach()]
+            log.info("walks after %d episodes: gains %s", ep + 1, actor.gains.tolist())
+    return m

@@ -107,17 +107,12 @@ def sensors(theta, dtheta, contact):
         ``(theta_thigh_r, theta_thigh_l, theta_shank_r c_r, theta_shank_l c_l, c_r, c_l,
         dtheta_shank_r c_r, dtheta_shank_l c_l)``
     """
-    cols = [
-        theta[..., 0], theta[..., 1],
-        theta[..., 2] * contact[..., 0], theta[..., 3] * contact[..., 1],
-        contact[..., 0], contact[..., 1],
-        dtheta[..., 2] * contact[..., 0], dtheta[..., 3] * contact[..., 1],
-    ]  # fmt: skip
+    parts = [theta[..., 0:2], theta[..., 2:4] * contact, contact, dtheta[..., 2:4] * contact]
     if isinstance(theta, np.ndarray):
-        return np.stack(cols, axis=-1)
+        return np.concatenate(parts, axis=-1)
     import torch
 
-    return torch.stack(cols, dim=-1)
+    return torch.cat(parts, dim=-1)
 
 
 def _feedback_basis() -> np.ndarray:
