@@ -267,3 +267,9 @@ def test_compiled_e_step_equals_the_torch_formulas():
         live = net.alive.numpy()
         np.testing.assert_allclose(maha[live], maha_ref[net.alive].numpy(), rtol=1e-10)
         assert np.isinf(maha[~live]).all()
+    # the compiled forward (no gradient wanted) against the torch one (autograd)
+    xg = xs.clone().requires_grad_(True)
+    with torch.no_grad():
+        fast = net(xs)
+    torch.testing.assert_close(fast, net(xg).detach(), rtol=1e-10, atol=1e-12)
+    torch.testing.assert_close(fast, F.predict(xs, *args[:4], net.alive), rtol=1e-10, atol=1e-12)

@@ -24,11 +24,11 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
-from tensordict.nn import TensorDictModule, TensorDictSequential
+from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.objectives import LossModule
 
-from cpgrl.cpg.feedback import ActorConfig, FeedbackActor, make_actor_module
+from cpgrl.cpg.feedback import ActorConfig, FeedbackActor
 from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
 from cpgrl.evaluate import evaluate_walk
@@ -125,11 +125,27 @@ class FlexorNoise(nn.Module):
         return action + (eps[..., :, None] * self.sign).reshape(action.shape).to(action.dtype)
 
 
-def exploration_policy(actor: FeedbackActor, noise: FlexorNoise) -> TensorDictSequential:
-    """The actor writing ``"action_mean"`` = pi(S), then the noise writing ``"action"``."""
-    return TensorDictSequential(
-        make_actor_module(actor, out_key="action_mean"),
-        TensorDictModule(noise, in_keys=["action_mean"], out_keys=["action"]),
+class _NoisyActor(nn.Module):
+    """pi(S) and pi(S) plus the exploration noise, in one call."""
+
+    def __init__(self, actor: FeedbackActor, noise: FlexorNoise):
+        super().__init__()
+        self.actor = actor
+        self.noise = noise
+
+    def forward(self, sensors: torch.Tensor, y: torch.Tensor):
+        mean = self.actor(sensors, y)
+        return mean, self.noise(mean)
+
+
+def exploration_policy(actor: FeedbackActor, noise: FlexorNoise) -> TensorDictModule:
+    """``("sensors", ("cpg", "y")) -> ("action_mean", "action")``: the actor's pi(S) and
+    pi(S) plus the noise. One ``TensorDictModule`` (a ``TensorDictSequential`` of the two
+    cost twice the tensordict overhead per step, ``docs/speed.md``)."""
+    return TensorDictModule(
+        _NoisyActor(actor, noise),
+        in_keys=["sensors", ("cpg", "y")],
+        out_keys=["action_mean", "action"],
     )
 
 

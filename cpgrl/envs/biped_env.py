@@ -50,7 +50,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from cpgrl.envs import rewards
+from cpgrl.envs import kernels, rewards
 from cpgrl.envs.biped_physics import (
     OBS_SIZE,
     REFERENCE_Q0,
@@ -127,7 +127,7 @@ _BODY_FLOATS = (
     ("contact", 2), ("grf", 4), ("time", 1), ("reward_height", 1), ("reward_speed", 1),
     ("reward", 1),
 )  # fmt: skip
-_OBS_COLS = [0, 1, 6, 7, 2, 3, 4, 5, 8, 9, 10, 11, 13, 15, *range(20, 22), *range(16, 20)]
+_OBS_COLS = np.array([0, 1, 6, 7, 2, 3, 4, 5, 8, 9, 10, 11, 13, 15, 20, 21, 16, 17, 18, 19])
 _N_OBS_COLS = len(_OBS_COLS)
 _FLAG_KEYS = ("fall", "nonfinite", "terminated", "truncated", "done")
 
@@ -167,7 +167,7 @@ class TagaBipedEnv(EnvBase):
         self._rng = np.random.default_rng(seed)
         # done flags (fall, terminated, truncated, nonfinite) of the last step
         self._last_done = tuple(np.zeros(self.n_envs, dtype=bool) for _ in range(4))
-        self._layout = None  # (key, size) of the float outputs, fixed at the first _pack
+        self._layout = None  # keys, sizes, width of the float outputs (at the first _pack)
         self._bounds = None  # (action spec, low, high) as arrays
         self._make_specs()
 
@@ -216,9 +216,12 @@ class TagaBipedEnv(EnvBase):
     def _reset_internal(self, idx: np.ndarray) -> None:
         """Reset the internal state of envs ``idx`` (the virtual system's CPG)."""
 
-    def _extra_obs(self) -> dict:
-        """Arrays ``(n, ...)`` for the keys of :meth:`_extra_specs`."""
-        return {}
+    def _extra_layout(self) -> list:
+        """``(key, size)`` of the float outputs a subclass adds (in :meth:`_extra_specs`)."""
+        return []
+
+    def _fill_extra(self, buf: np.ndarray, col: int) -> None:
+        """Write the :meth:`_extra_layout` outputs into ``buf[:, col:]`` (float32)."""
 
     def _check_action(self, action: torch.Tensor, key: str = "action") -> np.ndarray:
         spec = self.action_spec
@@ -318,40 +321,37 @@ class TagaBipedEnv(EnvBase):
         """The output tensordict: every float entry a view of one fresh float32 buffer,
         every flag a view of one bool buffer (one conversion each, not one per key)."""
         bs, n = self.batch_size, self.n_envs
-        extra = self._extra_obs()
         if self._layout is None:
-            self._layout = [*_BODY_FLOATS, *((k, v.shape[-1]) for k, v in extra.items())]
-        buf = np.empty((n, sum(k for _, k in self._layout)), dtype=np.float32)
-        buf[:, :_N_OBS_COLS] = self._obs[:, _OBS_COLS]
-        buf[:, _N_OBS_COLS] = self._steps * self.config.control_dt
-        buf[:, _N_OBS_COLS + 1] = r_h
-        buf[:, _N_OBS_COLS + 2] = r_s
-        buf[:, _N_OBS_COLS + 3] = reward
-        col = _N_OBS_COLS + 4
-        for v in extra.values():
-            buf[:, col : col + v.shape[-1]] = v
-            col += v.shape[-1]
-        if truncated is None:
-            truncated = np.zeros(n, dtype=bool)
+            layout = [*_BODY_FLOATS, *self._extra_layout()]
+            self._layout = (
+                [k for k, _ in layout],
+                [m for _, m in layout],
+                sum(m for _, m in layout),
+            )
+        keys, sizes, width = self._layout
+        buf = np.empty((n, width), dtype=np.float32)
+        t = self._steps * self.config.control_dt
+        kernels.pack_body(self._obs, _OBS_COLS, t, r_h, r_s, reward, buf)
+        self._fill_extra(buf, _N_OBS_COLS + 4)
         flags = np.empty((n, 5), dtype=bool)
         flags[:, 0], flags[:, 1], flags[:, 2] = fall, blown, terminated
-        flags[:, 3] = truncated
-        flags[:, 4] = flags[:, 2] | flags[:, 3]
-        floats = torch.from_numpy(buf).reshape(*bs, -1)
-        bools = torch.from_numpy(flags).reshape(*bs, 5)
+        flags[:, 3] = False if truncated is None else truncated
+        np.logical_or(flags[:, 2], flags[:, 3], out=flags[:, 4])
+        floats = torch.from_numpy(buf).view(*bs, width)
+        bools = torch.from_numpy(flags).view(*bs, 5)
         if self.device != floats.device:
             floats, bools = floats.to(self.device), bools.to(self.device)
-        data = dict(
-            zip((k for k, _ in self._layout), floats.split([k for _, k in self._layout], -1))
-        )
+        data, nested = {}, {}
+        for k, v in zip(keys, floats.split(sizes, -1)):
+            if type(k) is tuple:
+                nested.setdefault(k[0], {})[k[1]] = v
+            else:
+                data[k] = v
         data.update(zip(_FLAG_KEYS, bools.split(1, -1)))
         if reset_mask is not None:
             del data["reward"]
-        nested: dict = {}
-        for k in list(data):
-            if isinstance(k, tuple):
-                nested.setdefault(k[0], {})[k[1]] = data.pop(k)
-        data.update(nested)
+        for k, sub in nested.items():
+            data[k] = TensorDict(sub, batch_size=bs, device=self.device)
         return TensorDict(data, batch_size=bs, device=self.device)
 
     # ------------------------------------------------------------------ misc

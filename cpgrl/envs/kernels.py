@@ -204,3 +204,42 @@ def cpg_interval(u, v, drive, alive, dt, n_steps, w, tau, tau_adapt, beta, u0,
                     v[b, i] = v[b, i] + dt / 6.0 * (
                         dv[b, i] + 2 * k2v[b, i] + 2 * k3v[b, i] + k4v[b, i]
                     )
+
+
+@njit(cache=True)
+def pack_body(obs, cols, time, r_h, r_s, reward, buf):
+    """The body env's float outputs into ``buf`` (n, >= len(cols) + 4), float32: the
+    measurement columns ``cols`` of ``obs`` (n, 22), then time and the reward terms."""
+    n_cols = cols.shape[0]
+    for b in range(obs.shape[0]):
+        for j in range(n_cols):
+            buf[b, j] = obs[b, cols[j]]
+        buf[b, n_cols] = time[b]
+        buf[b, n_cols + 1] = r_h[b]
+        buf[b, n_cols + 2] = r_s[b]
+        buf[b, n_cols + 3] = reward[b]
+
+
+@njit(cache=True)
+def pack_virtual(obs, u, v, torques, buf, col):
+    """The virtual system's extra outputs into ``buf[:, col:]``: the CPG's ``u``, ``v``,
+    ``y = relu(u)`` (12 each), Taga's sensors S (8, ``cpgrl.cpg.matsuoka.sensors``) and
+    the applied torques (6)."""
+    m = u.shape[1]
+    for b in range(obs.shape[0]):
+        for i in range(m):
+            buf[b, col + i] = u[b, i]
+            buf[b, col + m + i] = v[b, i]
+            buf[b, col + 2 * m + i] = (u[b, i] + abs(u[b, i])) * 0.5
+        c = col + 3 * m
+        c_r, c_l = obs[b, 20], obs[b, 21]
+        buf[b, c] = obs[b, 2]
+        buf[b, c + 1] = obs[b, 3]
+        buf[b, c + 2] = obs[b, 4] * c_r
+        buf[b, c + 3] = obs[b, 5] * c_l
+        buf[b, c + 4] = c_r
+        buf[b, c + 5] = c_l
+        buf[b, c + 6] = obs[b, 10] * c_r
+        buf[b, c + 7] = obs[b, 11] * c_l
+        for k in range(torques.shape[1]):
+            buf[b, c + 8 + k] = torques[b, k]

@@ -112,12 +112,11 @@ class VirtualBipedEnv(TagaBipedEnv):
         self._v[idx] = 0.0
         self._tau[idx] = 0.0
 
-    def _extra_obs(self) -> dict:
+    def _extra_layout(self) -> list:
+        return [(("cpg", "u"), 12), (("cpg", "v"), 12), (("cpg", "y"), 12), ("sensors", 8),
+                ("torques", 6)]  # fmt: skip
+
+    def _fill_extra(self, buf, col):
         for i, phys in enumerate(self.physics):
             self._tau[i] = phys.applied
-        o = self._obs
-        s = matsuoka.sensors(o[:, 2:6], o[:, 8:12], o[:, 20:22])
-        return {
-            ("cpg", "u"): self._u, ("cpg", "v"): self._v, ("cpg", "y"): matsuoka.relu(self._u),
-            "sensors": s, "torques": self._tau,
-        }  # fmt: skip
+        kernels.pack_virtual(self._obs, self._u, self._v, self._tau, buf, col)

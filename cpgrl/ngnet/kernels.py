@@ -21,6 +21,27 @@ _LOG_2PI = math.log(2.0 * math.pi)
 
 
 @njit(cache=True)
+def _unit(x, i, mu, prec, logdet_cov, w, diff, q):
+    """Unit ``i`` at input ``x``: writes its output ``q = W~_i x~`` (D,) and returns
+    ``(maha, log G_i(x))``, the squared Mahalanobis distance and the log density."""
+    n = x.shape[0]
+    for a in range(n):
+        diff[a] = x[a] - mu[i, a]
+    s = 0.0
+    for a in range(n):
+        r = 0.0
+        for b in range(n):
+            r += prec[i, a, b] * diff[b]
+        s += diff[a] * r
+    for c in range(q.shape[0]):
+        acc = w[i, c, n]
+        for a in range(n):
+            acc += w[i, c, a] * x[a]
+        q[c] = acc
+    return s, -0.5 * (n * _LOG_2PI + logdet_cov[i] + s)
+
+
+@njit(cache=True)
 def estep(x, y, mu, prec, logdet_cov, w, sigma2, alive, p, maha):
     """E-step of one sample with the current parameters.
 
@@ -32,7 +53,6 @@ def estep(x, y, mu, prec, logdet_cov, w, sigma2, alive, p, maha):
     """
     m_cap, n = mu.shape
     d_out = y.shape[0]
-    k = n + 1
     lg = np.full(m_cap, -np.inf)
     lj = np.full(m_cap, -np.inf)
     q = np.zeros((m_cap, d_out))
@@ -46,54 +66,64 @@ def estep(x, y, mu, prec, logdet_cov, w, sigma2, alive, p, maha):
         if not alive[i]:
             maha[i] = np.inf
             continue
-        for a in range(n):
-            diff[a] = x[a] - mu[i, a]
-        s = 0.0
-        for a in range(n):
-            r = 0.0
-            for b in range(n):
-                r += prec[i, a, b] * diff[b]
-            s += diff[a] * r
-        maha[i] = s
-        lg[i] = -0.5 * (n * _LOG_2PI + logdet_cov[i] + s)
+        maha[i], lg[i] = _unit(x, i, mu, prec, logdet_cov, w, diff, q[i])
         err2 = 0.0
         for c in range(d_out):
-            acc = w[i, c, k - 1]
-            for a in range(n):
-                acc += w[i, c, a] * x[a]
-            q[i, c] = acc
-            e = y[c] - acc
+            e = y[c] - q[i, c]
             err2 += e * e
         log_y = -0.5 * (d_out * math.log(2.0 * math.pi * sigma2[i]) + err2 / sigma2[i])
         lj[i] = lg[i] + log_y - log_m
-    # log-sum-exp of the joint and of the input densities
-    top_j = -np.inf
-    top_g = -np.inf
-    for i in range(m_cap):
-        top_j = max(top_j, lj[i])
-        top_g = max(top_g, lg[i])
-    sum_j = 0.0
-    sum_g = 0.0
-    for i in range(m_cap):
-        if alive[i]:
-            sum_j += math.exp(lj[i] - top_j)
-            sum_g += math.exp(lg[i] - top_g)
-    log_px = top_j + math.log(sum_j)
+    log_px = _logsumexp(lj, alive)
     p_max = 0.0
-    y_hat = np.zeros(d_out)
     for i in range(m_cap):
-        if alive[i]:
-            p[i] = math.exp(lj[i] - log_px)
-            p_max = max(p_max, p[i])
-            act = math.exp(lg[i] - top_g) / sum_g
-            for c in range(d_out):
-                y_hat[c] += act * q[i, c]
-        else:
-            p[i] = 0.0
+        p[i] = math.exp(lj[i] - log_px) if alive[i] else 0.0
+        p_max = max(p_max, p[i])
+    y_hat = np.zeros(d_out)
+    _mix(lg, q, alive, y_hat)
     err = 0.0
     for c in range(d_out):
         err += (y[c] - y_hat[c]) ** 2
     return log_px, p_max, math.sqrt(err)
+
+
+@njit(cache=True)
+def _logsumexp(v, alive):
+    top = -np.inf
+    for i in range(v.shape[0]):
+        if alive[i]:
+            top = max(top, v[i])
+    total = 0.0
+    for i in range(v.shape[0]):
+        if alive[i]:
+            total += math.exp(v[i] - top)
+    return top + math.log(total)
+
+
+@njit(cache=True)
+def _mix(lg, q, alive, out):
+    """``out = sum_i N_i q_i``, ``N_i = softmax(lg)_i`` over the live units."""
+    norm = _logsumexp(lg, alive)
+    for i in range(lg.shape[0]):
+        if alive[i]:
+            act = math.exp(lg[i] - norm)
+            for c in range(out.shape[0]):
+                out[c] += act * q[i, c]
+
+
+@njit(cache=True)
+def predict(xs, mu, prec, logdet_cov, w, alive, out):
+    """The NGnet output ``y(x)`` for each row of ``xs`` (B, N) into ``out`` (B, D)."""
+    m_cap, n = mu.shape
+    d_out = out.shape[1]
+    lg = np.full(m_cap, -np.inf)
+    q = np.zeros((m_cap, d_out))
+    diff = np.empty(n)
+    for r in range(xs.shape[0]):
+        for i in range(m_cap):
+            if alive[i]:
+                lg[i] = _unit(xs[r], i, mu, prec, logdet_cov, w, diff, q[i])[1]
+        out[r, :] = 0.0
+        _mix(lg, q, alive, out[r])
 
 
 @njit(cache=True)

@@ -13,7 +13,7 @@ import torch
 from torch import nn
 
 from cpgrl.ngnet import functional as F
-from cpgrl.ngnet import online_em
+from cpgrl.ngnet import kernels, online_em
 
 
 @dataclass
@@ -173,7 +173,15 @@ class NGnet(nn.Module):
             raise RuntimeError("the NGnet has no units yet: call update() with a sample first")
         lead = x.shape[:-1]
         xf = x.reshape(-1, self.in_dim).to(self.mu.dtype)
-        out = F.predict(xf, self.mu, self.prec, self.logdet_cov, self.w, self.alive)
+        if (xf.requires_grad and torch.is_grad_enabled()) or xf.device.type != "cpu":
+            # differentiable in x, or off the CPU: torch
+            out = F.predict(xf, self.mu, self.prec, self.logdet_cov, self.w, self.alive)
+        else:  # the same formula, compiled (cpgrl.ngnet.kernels.predict)
+            out = torch.empty(len(xf), self.out_dim, dtype=xf.dtype)
+            kernels.predict(
+                xf.detach().contiguous().numpy(), self.mu.numpy(), self.prec.numpy(),
+                self.logdet_cov.numpy(), self.w.numpy(), self.alive.numpy(), out.numpy(),
+            )  # fmt: skip
         return out.reshape(*lead, self.out_dim).to(x.dtype)
 
     def grad_input(self, x: torch.Tensor) -> torch.Tensor:

@@ -1,0 +1,129 @@
+"""Where the time of one 5 s training episode goes.
+
+    python experiments/profile_episode.py [--episodes 6] [--threads 1] [--cprofile]
+
+Runs the CPG-actor-critic (Taga's gains plus exploration noise, so that episodes last
+the full 5 s, no walk tests) with timers around the stages of the loop, and reports the
+mean wall milliseconds per full-length episode in each (an episode that falls early is
+left out). The timers wrap functions, so their own cost is one extra Python call per
+timed call (well under 1 % here), unlike a tracing profiler, which inflates the many
+small calls of the physics loop. ``--cprofile`` adds cProfile's top functions for one
+more episode. The last stdout line is one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import functools
+import io
+import json
+import pstats
+import time
+from collections import defaultdict
+
+import torch
+
+from cpgrl.algos import cpg_actor_critic as cac
+from cpgrl.cpg.feedback import ActorConfig
+from cpgrl.cpg.network import CPGConfig
+from cpgrl.envs.biped_env import TagaBipedEnv
+from cpgrl.envs.biped_physics import BipedPhysics
+from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
+from cpgrl.ngnet import online_em
+from cpgrl.ngnet.critic import CriticConfig, QCritic
+
+TOTALS: dict[str, float] = defaultdict(float)
+
+
+def timed(name: str, fn):
+    """``fn`` with its wall time added to ``TOTALS[name]`` (exclusive of nothing:
+    nested timers overlap, and the report subtracts the inner ones)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            TOTALS[name] += time.perf_counter() - t0
+
+    return wrapper
+
+
+def instrument() -> None:
+    """Wrap the stages (module attributes, so every caller sees the timed version)."""
+    BipedPhysics.step = timed("physics_step", BipedPhysics.step)
+    BipedPhysics.refresh = timed("physics_refresh", BipedPhysics.refresh)
+    VirtualBipedEnv._begin_interval = timed("cpg_interval", VirtualBipedEnv._begin_interval)
+    TagaBipedEnv._pack = timed("env_pack", TagaBipedEnv._pack)
+    TagaBipedEnv._check_action = timed("env_check_action", TagaBipedEnv._check_action)
+    TagaBipedEnv._step = timed("env_step_total", TagaBipedEnv._step)
+    VirtualBipedEnv.rollout = timed("rollout_total", VirtualBipedEnv.rollout)
+    QCritic.forward = timed("critic_forward", QCritic.forward)
+    online_em.update = timed("critic_em_update", online_em.update)
+    cac.critic_pass = timed("critic_pass_total", cac.critic_pass)
+    cac.CPGActorLoss.forward = timed("actor_loss_forward", cac.CPGActorLoss.forward)
+    cac._learn = timed("learn_total", cac._learn)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--episodes", type=int, default=6)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--cprofile", action="store_true")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    algo = cac.AlgoConfig(episodes=2, eval_every=10**12, eval_min_gap=10**12, noise_sigma=0.2)
+    state = cac.build(
+        VirtualEnvConfig(), CPGConfig(), ActorConfig(preset="taga"), CriticConfig(), algo, seed=0
+    )
+    cac.train(state, algo, CPGConfig())  # warm-up: compiled kernels loaded, units produced
+    instrument()
+    per_episode = []
+    while len(per_episode) < args.episodes and state.episode < 200:
+        TOTALS.clear()
+        algo.episodes = state.episode + 1
+        t0 = time.perf_counter()
+        cac.train(state, algo, CPGConfig())
+        wall = time.perf_counter() - t0
+        if state.history[-1]["episode_length_s"] >= 4.99:
+            per_episode.append({"wall": wall, **TOTALS})
+    n = len(per_episode)
+    mean = {k: 1e3 * sum(e.get(k, 0.0) for e in per_episode) / n for k in per_episode[0]}
+    physics = mean["physics_step"] + mean["physics_refresh"]
+    inner = physics + mean["cpg_interval"] + mean["env_pack"] + mean["env_check_action"]
+    rows = {
+        "physics: 3 PyBullet calls + the compiled body kernel per step": physics,
+        "CPG: the compiled control-interval integration": mean["cpg_interval"],
+        "env: output tensordict (_pack) and action check": mean["env_pack"]
+        + mean["env_check_action"],
+        "env: the rest of _step (loop, rewards, flags)": mean["env_step_total"] - inner,
+        "torchrl: EnvBase.step/rollout around _step, and the policy (actor + noise)": (
+            mean["rollout_total"] - mean["env_step_total"]
+        ),
+        "critic: on-line EM updates": mean["critic_em_update"],
+        "critic: Q of the next input for the targets (forward)": mean["critic_pass_total"]
+        - mean["critic_em_update"],
+        "actor: loss (dQ/du, forward) + backward + optimiser step, metrics": mean["learn_total"]
+        - mean["critic_pass_total"],
+        "train loop, other": mean["wall"] - mean["rollout_total"] - mean["learn_total"],
+    }
+    print(f"{n} full-length episodes, mean wall {mean['wall']:.1f} ms per 5 s episode")
+    print("| stage | ms per episode | share |\n|---|---|---|")
+    for k, v in rows.items():
+        print(f"| {k} | {v:.1f} | {100 * v / mean['wall']:.0f} % |")
+    if args.cprofile:
+        algo.episodes = state.episode + 1
+        prof = cProfile.Profile()
+        prof.runcall(cac.train, state, algo, CPGConfig())
+        buf = io.StringIO()
+        pstats.Stats(prof, stream=buf).sort_stats("tottime").print_stats(15)
+        print(buf.getvalue())
+    print(json.dumps({"episodes": n, "torch_threads": args.threads,
+                      "mean_wall_ms": round(mean["wall"], 1),
+                      **{k: round(v, 1) for k, v in rows.items()}}))  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
