@@ -57,3 +57,11 @@ def test_sweep_presets_pick_their_launcher(preset, target):
         cfg = compose(config_name="train", overrides=[f"+sweep={preset}"], return_hydra_config=True)
     assert cfg.hydra.launcher._target_.endswith(target)
     assert str(cfg.hydra.sweeper.params.seed) == "0,1,2,3,4"
+
+
+def test_batched_learner_preset_and_its_constraint():
+    cfg = config.to_dataclass(load("train", ["algo=batched8"]))
+    assert (cfg.algo.rollout_batch, cfg.algo.episodes_per_update) == (8, 8)
+    assert cfg.algo.actor_lr == 0.05
+    with pytest.raises(ValueError, match="rollout_batch"):
+        config.to_dataclass(load("train", ["algo=batched8", "algo.episodes_per_update=4"]))

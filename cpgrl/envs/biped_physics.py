@@ -22,11 +22,13 @@ theta_shank_r, theta_shank_l)`` with rates ``dq``. PyBullet's joints are
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import logging
 import math
 import os
 import sys
+import weakref
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -69,6 +71,16 @@ GRF = slice(16, 20)  # (Fx_r, Fz_r, Fx_l, Fz_l)
 CONTACT = slice(20, 22)  # (c_r, c_l), 0.0 or 1.0
 
 _NO_TORQUE = np.zeros(6)
+# Live clients, disconnected at interpreter exit before the modules are torn down
+# (pybullet_utils' BulletClient.__del__ fails once ``os`` is gone).
+_LIVE: weakref.WeakSet = weakref.WeakSet()
+
+
+@atexit.register
+def _close_all() -> None:
+    for phys in list(_LIVE):
+        phys.close()
+
 
 # Reference initial condition (spec section 5), theta convention.
 REFERENCE_Q0 = (0.0, 1.09, -0.05 * math.pi, 0.07 * math.pi, -0.05 * math.pi, 0.07 * math.pi)
@@ -161,6 +173,7 @@ class BipedPhysics:
         c = self.config
         with _quiet_stdout():  # pybullet prints "argv[0]=" on every connect
             self._p = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        _LIVE.add(self)
         p = self._p
         p.setGravity(0, 0, -c.gravity)
         p.setPhysicsEngineParameter(
@@ -369,7 +382,8 @@ class BipedPhysics:
         if getattr(self, "_p", None) is not None:
             try:
                 self._p.disconnect()
-            except pybullet.error:
+                self._p._client = -1  # BulletClient.__del__ would disconnect it again
+            except Exception:  # pybullet.error, or a module already torn down at exit
                 pass
             self._p = None
 
