@@ -155,3 +155,33 @@ def test_partial_steps_freeze_finished_sub_envs():
     alone = single.rollout(100, policy=make_actor_module(actors[1]))
     assert len(alone) == end_fall
     assert torch.equal(alone["next", "hip_pos"], tds["next", "hip_pos"][1, :end_fall])
+
+
+@pytest.mark.parametrize("integrator", ["euler", "rk4"])
+def test_env_cpg_equals_the_torch_module(integrator):
+    # The env integrates the CPG with the compiled interval kernel; the differentiable
+    # torch module (float64) must give the same states under the same held actions, and
+    # the hip and knee torques applied must be y @ TORQUE_MATRIX (the ankles are gated
+    # by the contact of the state before the step, not observed).
+    from cpgrl.cpg.network import MatsuokaCPG
+    from cpgrl.envs.reference import TORQUE_MATRIX
+
+    cfg = CPGConfig(integrator=integrator)
+    env = VirtualBipedEnv(VirtualEnvConfig(episode_s=100.0), cfg)
+    cpg = MatsuokaCPG(cfg, dtype=torch.float64)
+    g = torch.Generator().manual_seed(3)
+    td = env.reset()
+    u, v = cpg.initial_state(dtype=torch.float64)
+    for _ in range(6):
+        action = torch.randn(12, generator=g, dtype=torch.float64) * 2
+        td["action"] = action.float()
+        td = env.step(td)["next"]
+        held = action.float().double()  # the env sees the float32 action
+        us, vs = cpg.rollout(u, v, held, 1e-3, env.config.n_substeps)
+        # torques of the last physics step come from the state before it
+        y_last = us[-2].clamp(min=0) if len(us) > 1 else u.clamp(min=0)
+        u, v = us[-1], vs[-1]
+        torch.testing.assert_close(torch.as_tensor(env._u[0]), u, rtol=1e-12, atol=1e-12)
+        torch.testing.assert_close(torch.as_tensor(env._v[0]), v, rtol=1e-12, atol=1e-12)
+        tau = y_last @ torch.as_tensor(TORQUE_MATRIX)
+        torch.testing.assert_close(td["torques"][:4].double(), tau[:4], rtol=1e-5, atol=1e-4)
