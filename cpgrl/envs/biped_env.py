@@ -35,7 +35,10 @@ MDP (one RL step = ``n_substeps`` physics steps of ``physics.dt``, the action he
   returned, never a NaN); ``truncated`` at ``episode_s`` of simulated time.
 
 Batching is native: ``batch_size=[N]`` holds N PyBullet clients in this process
-(faster than ``ParallelEnv`` on few cores); partial resets through ``"_reset"``.
+(faster than ``ParallelEnv`` on few cores, ``docs/speed.md``); partial resets through
+``"_reset"``; partial steps through torchrl's ``"_step"`` mask (what
+``rollout(break_when_all_done=True)`` passes): unmarked sub-envs are not simulated and
+repeat their last observation and done flags with zero reward.
 """
 
 from __future__ import annotations
