@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torchrl.collectors import Collector
 from torchrl.envs import RewardSum, StepCounter, TransformedEnv
@@ -152,3 +153,37 @@ def test_simulator_blowup_terminates_with_flag_and_no_nan():
             assert torch.isfinite(value).all(), key
     again = env.reset()  # the env recovers at the next reset
     torch.testing.assert_close(again["hip_pos"], torch.tensor([0.0, 1.09]))
+
+
+def _horizontal_momentum(phys) -> float:
+    """Sum of m v_x over the links, from PyBullet's own link states (the oracle)."""
+    p, body = phys._p, phys.body
+    total = 0.0
+    for link in range(p.getNumJoints(body)):
+        mass = p.getDynamicsInfo(body, link)[0]
+        total += mass * p.getLinkState(body, link, computeLinkVelocity=1)[6][0]
+    return total
+
+
+def test_push_changes_momentum_by_its_impulse():
+    # In the air no other horizontal force acts, so the push's impulse is the change of
+    # the body's horizontal momentum; the window [0.05, 0.15) s lies across RL steps.
+    # (The generalized-coordinate integrator conserves momentum to about 1e-3 here; one
+    # physics step more or less of the push would be 1e-2.)
+    cfg = BipedEnvConfig(push_time_s=0.05, push_impulse_ns=20.0, push_duration_s=0.1,
+                         episode_s=1.0, fall_height=-10.0)  # fmt: skip
+    env = TagaBipedEnv(cfg)
+    env.reset()
+    phys = env.physics[0]
+    phys.reset(q=(0.0, 3.0, -0.1, 0.1, -0.1, 0.1))  # feet 1.9 m above the ground
+    before = _horizontal_momentum(phys)
+    td = TensorDict({"action": torch.zeros(6)}, [])
+    change = {}
+    for k in range(1, 41):  # 5 ms RL steps, to 0.2 s
+        env.step(td)
+        if k in (10, 30, 40):
+            change[k] = _horizontal_momentum(phys) - before
+    assert phys.time == pytest.approx(0.2)
+    assert abs(change[10]) < 1e-9  # before the window
+    assert change[30] == pytest.approx(20.0, rel=3e-3)  # the window has passed
+    assert change[40] == pytest.approx(change[30], abs=0.02)  # nothing after (a step: 0.2)

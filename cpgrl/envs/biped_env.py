@@ -279,13 +279,17 @@ class TagaBipedEnv(EnvBase):
         live = [(i, self.physics[i]) for i in np.flatnonzero(alive)]
         c = self.config
         push_t, push_f = c.push_time_s, c.push_impulse_ns / c.push_duration_s
+        # a push window overlapping this interval: test it per physics step, else not
+        pushing = push_t is not None and any(
+            p.time < push_t + c.push_duration_s and p.time + c.control_dt > push_t for _, p in live
+        )
         self._begin_interval(action, alive)
         for k in range(c.n_substeps):
             tau = self._torques(action, k)
             lost = False
             for i, phys in live:
                 hf = 0.0
-                if push_t is not None and 0.0 <= phys.time - push_t < c.push_duration_s - 1e-12:
+                if pushing and 0.0 <= phys.time - push_t < c.push_duration_s - 1e-12:
                     hf = push_f
                 if not phys.step(tau[i], True, hf):
                     lost = self._blow_up(i, blown, alive)
