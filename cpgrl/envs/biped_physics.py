@@ -297,28 +297,7 @@ class BipedPhysics:
         if gate_ankle != self._gate:
             self._gate = bool(gate_ankle)
             self._params[kernels.P_GATE_ANKLE] = float(self._gate)
-        (x, dx, _, _), (z, dz, _, _), (a, da, _, _), (b, db, _, _), (e, de, _, _), (
-            f, df, _, _) = self._get_states(self.body, self.joints)  # fmt: skip
-        ok, *forces = kernels.body_substep(
-            x,
-            dx,
-            z,
-            dz,
-            a,
-            da,
-            b,
-            db,
-            e,
-            de,
-            f,
-            df,
-            torques,
-            hip_force,
-            self._anchor,
-            self._obs,
-            self.applied,
-            self._params,
-        )  # fmt: skip (the body of _kernel, inlined: this is the hot path)
+        ok, *forces = self._kernel(torques, hip_force, self.applied)
         if not ok:
             self._fresh = False
             return False
