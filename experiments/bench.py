@@ -65,16 +65,16 @@ def api_floor_rate(seconds: float) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def virtual_rate(batch: int, seconds: float) -> float:
-    """Physics steps per second through the virtual system with a zero action."""
-    bs = (batch,) if batch > 1 else ()
-    env = VirtualBipedEnv(VirtualEnvConfig(episode_s=1e9), batch_size=bs)
-    return step_rate(env, torch.zeros(*bs, 12), seconds)
-
-
-def _feedback_env(batch: int = 1):
+def _virtual_env(batch: int = 1) -> VirtualBipedEnv:
+    """The virtual system without a time limit, batch ``()`` or ``(batch,)``."""
     bs = (batch,) if batch > 1 else ()
     return VirtualBipedEnv(VirtualEnvConfig(episode_s=1e9), batch_size=bs)
+
+
+def virtual_rate(batch: int, seconds: float) -> float:
+    """Physics steps per second through the virtual system with a zero action."""
+    env = _virtual_env(batch)
+    return step_rate(env, torch.zeros(*env.batch_size, 12), seconds)
 
 
 def feedback_rate(env, seconds: float) -> float:
@@ -156,7 +156,7 @@ def main() -> None:
     for b in (1, 8):
         put(f"body_env_b{b}", env_rate(dt, 5, b, args.seconds))
         put(f"virtual_b{b}", virtual_rate(b, args.seconds))
-        put(f"virtual_feedback_b{b}", feedback_rate(_feedback_env(b), args.seconds))
+        put(f"virtual_feedback_b{b}", feedback_rate(_virtual_env(b), args.seconds))
     rate, units = critic_rate(args.seconds)
     out["critic_updates_per_s"] = round(rate, 1)
     out["critic_us_per_update"] = round(1e6 / rate, 1)
@@ -199,7 +199,7 @@ class _ParallelMaker:
         self.batch = batch
 
     def __call__(self):
-        return _feedback_env(self.batch)
+        return _virtual_env(self.batch)
 
 
 if __name__ == "__main__":

@@ -110,7 +110,6 @@ class VirtualBipedEnv(TagaBipedEnv):
     def _reset_internal(self, idx):
         self._u[idx] = 0.0
         self._v[idx] = 0.0
-        self._tau[idx] = 0.0
 
     def _extra_layout(self) -> list:
         return [(("cpg", "u"), 12), (("cpg", "v"), 12), (("cpg", "y"), 12), ("sensors", 8),

@@ -178,9 +178,10 @@ class NGnet(nn.Module):
             out = F.predict(xf, self.mu, self.prec, self.logdet_cov, self.w, self.alive)
         else:  # the same formula, compiled (cpgrl.ngnet.kernels.predict)
             out = torch.empty(len(xf), self.out_dim, dtype=xf.dtype)
+            v = online_em._views(self)
             kernels.predict(
-                xf.detach().contiguous().numpy(), self.mu.numpy(), self.prec.numpy(),
-                self.logdet_cov.numpy(), self.w.numpy(), self.alive.numpy(), out.numpy(),
+                xf.detach().contiguous().numpy(), v["mu"], v["prec"], v["logdet_cov"],
+                v["w"], v["alive"], out.numpy(),
             )  # fmt: skip
         return out.reshape(*lead, self.out_dim).to(x.dtype)
 
