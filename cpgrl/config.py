@@ -9,6 +9,7 @@ library receives the dataclasses (``OmegaConf.to_object``), never a ``DictConfig
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 from hydra.core.config_store import ConfigStore
@@ -22,6 +23,7 @@ from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs.virtual import VirtualEnvConfig
 from cpgrl.gait import WalkCriterion
 from cpgrl.ngnet.critic import CriticConfig
+from cpgrl.validation import check_choice, check_float, check_int
 
 
 @dataclass
@@ -42,6 +44,19 @@ class VideoConfig:
     width: int = 320
     height: int = 240
     format: str = "gif"
+
+    def __post_init__(self):
+        check_float("video.fps", self.fps, 0.0, 120.0, lo_open=True)
+        check_float("video.seconds", self.seconds, 0.0, lo_open=True)
+        check_int("video.width", self.width, 16, 4096)
+        check_int("video.height", self.height, 16, 4096)
+        check_choice("video.format", self.format, ("gif", "mp4"))
+        if self.enabled and self.format == "mp4":
+            import importlib.util
+
+            if importlib.util.find_spec("imageio_ffmpeg") is None:
+                raise ValueError("video.format=mp4 needs imageio's ffmpeg plugin "
+                                 "(pip install imageio-ffmpeg); use video.format=gif")  # fmt: skip
 
 
 @dataclass
@@ -65,8 +80,7 @@ class LoggerConfig:
     backend: str = "csv"
 
     def __post_init__(self):
-        if self.backend not in ("csv", "none"):
-            raise ValueError(f"logger.backend must be 'csv' or 'none', got {self.backend!r}")
+        check_choice("logger.backend", self.backend, ("csv", "none"))
 
 
 @dataclass
@@ -82,6 +96,12 @@ class FinalEvalConfig:
     duration_s: float = 30.0
     push_time_s: float = 5.0
     push_impulses_ns: list[float] = field(default_factory=lambda: [20.0, -20.0, 40.0, -40.0])
+
+    def __post_init__(self):
+        check_float("final_eval.duration_s", self.duration_s, 0.0, lo_open=True)
+        check_float("final_eval.push_time_s", self.push_time_s, 0.0)
+        for k, impulse in enumerate(self.push_impulses_ns):
+            check_float(f"final_eval.push_impulses_ns[{k}]", impulse)
 
 
 @dataclass
@@ -101,6 +121,9 @@ class TrainRunConfig:
     resume: bool = False
     torch_threads: int = 1
 
+    def __post_init__(self):
+        check_run(self)
+
 
 @dataclass
 class CMAESRunConfig:
@@ -115,6 +138,9 @@ class CMAESRunConfig:
     seed: int = 0
     torch_threads: int = 1
 
+    def __post_init__(self):
+        check_run(self)
+
 
 @dataclass
 class PPORunConfig:
@@ -127,6 +153,17 @@ class PPORunConfig:
     seed: int = 0
     torch_threads: int = 1
 
+    def __post_init__(self):
+        check_run(self)
+
+
+def check_run(cfg) -> None:
+    """What every recipe's config must satisfy beyond its parts' own checks."""
+    check_int("seed", cfg.seed, 0)
+    check_int("torch_threads", cfg.torch_threads, 1, 256)
+    if hasattr(cfg, "cpg") and hasattr(cfg, "env"):
+        cfg.cpg.check_step(cfg.env.physics.dt)
+
 
 def register_configs() -> ConfigStore:
     """Store the schemas (idempotent); the yaml files in ``conf/`` build on them."""
@@ -138,8 +175,38 @@ def register_configs() -> ConfigStore:
     return cs
 
 
+def unknown_keys(cfg: DictConfig, prefix: str = "") -> list[str]:
+    """Keys of ``cfg`` that its schema does not have (``+algo.bogus=3`` adds one past
+    Hydra's struct check, and ``OmegaConf.to_object`` would keep it silently)."""
+    schema = OmegaConf.get_type(cfg)
+    if not dataclasses.is_dataclass(schema):
+        return []
+    fields = {f.name for f in dataclasses.fields(schema)}
+    bad = []
+    for key in cfg.keys():
+        if key not in fields:
+            bad.append(prefix + str(key))
+        elif isinstance(cfg._get_node(key), DictConfig):
+            bad += unknown_keys(cfg._get_node(key), f"{prefix}{key}.")
+    return bad
+
+
+def typed(cfg: DictConfig, schema: type) -> DictConfig:
+    """A plain config (a saved ``config.yaml``) merged into its typed ``schema``: types are
+    checked and unknown keys refused, as when Hydra composes it."""
+    return OmegaConf.merge(OmegaConf.structured(schema), cfg)
+
+
 def to_dataclass(cfg: DictConfig):
-    """The typed dataclass tree of a composed config (runs each ``__post_init__``)."""
+    """The typed dataclass tree of a composed config (runs each ``__post_init__``).
+
+    Raises:
+        ValueError: naming any key the schema does not know.
+    """
+    bad = unknown_keys(cfg)
+    if bad:
+        raise ValueError(f"unknown config keys {bad}: not in the schema "
+                         f"{OmegaConf.get_type(cfg).__name__}; check the spelling")  # fmt: skip
     return OmegaConf.to_object(cfg)
 
 

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cpgrl.validation import check_float, check_int
+
 
 @dataclass
 class WalkCriterion:
@@ -32,6 +34,14 @@ class WalkCriterion:
     max_speed: float = 3.0
     max_thigh_rad: float = math.pi / 2
     min_touchdowns: int = 5
+
+    def __post_init__(self):
+        check_float("criterion.duration_s", self.duration_s, 0.0, lo_open=True)
+        check_float("criterion.window_s", self.window_s, 0.0, self.duration_s, lo_open=True)
+        check_float("criterion.min_speed", self.min_speed)
+        check_float("criterion.max_speed", self.max_speed, self.min_speed, allow_inf=True)
+        check_float("criterion.max_thigh_rad", self.max_thigh_rad, 0.0, lo_open=True)
+        check_int("criterion.min_touchdowns", self.min_touchdowns, 0)
 
 
 def touchdown_indices(contact: np.ndarray) -> np.ndarray:

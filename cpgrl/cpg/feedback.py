@@ -16,6 +16,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from cpgrl.cpg import matsuoka
+from cpgrl.validation import check_float
 
 PRESETS = ("taga", "zero", "random_small")
 
@@ -45,6 +46,10 @@ class ActorConfig:
     def __post_init__(self):
         if self.preset not in PRESETS:
             raise ValueError(f"unknown actor preset {self.preset!r}; choose one of {PRESETS}")
+        check_float("actor.random_scale", self.random_scale, 0.0)
+        check_float("actor.gain_box", self.gain_box, 0.0, lo_open=True)
+        if self.gains is not None:
+            initial_gains(self)  # wrong length or a non-finite gain: refused here, up front
 
 
 def initial_gains(config: ActorConfig) -> torch.Tensor:

@@ -15,6 +15,7 @@ import torch
 from torch import nn
 
 from cpgrl.cpg import matsuoka
+from cpgrl.validation import check_choice, check_float
 
 CPG_PARAMS = ("w", "tau", "tau_adapt", "beta", "u0")
 
@@ -48,12 +49,41 @@ class CPGConfig:
     learnable: list[str] = field(default_factory=list)
 
     def __post_init__(self):
-        if self.integrator not in ("euler", "rk4"):
-            raise ValueError(f"cpg integrator must be 'euler' or 'rk4', got {self.integrator!r}")
+        check_choice("cpg.integrator", self.integrator, ("euler", "rk4"))
+        for name in ("tau_hip", "tau_adapt_hip", "tau_distal", "tau_adapt_distal"):
+            check_float(f"cpg.{name}", getattr(self, name), 0.0, lo_open=True)
+        check_float("cpg.beta", self.beta, 0.0)
+        for name in ("u0", "w_mutual", "w_hip_cross", "w_hip_to_distal"):
+            check_float(f"cpg.{name}", getattr(self, name))
         unknown = [n for n in self.learnable if n not in CPG_PARAMS]
         if unknown:
             raise ValueError(
                 f"unknown learnable CPG parameters {unknown}; choose from {CPG_PARAMS}"
+            )
+
+    def check_step(self, dt: float) -> None:
+        """Refuse a physics step at which the configured integrator is unstable.
+
+        The fastest rate of the network is the spectral radius of its Jacobian with every
+        neuron active (the linear regime: ``(-I + W)/tau`` on u, the adaptation loop
+        through ``beta`` and ``tau'``); explicit Euler needs ``dt`` times it below 2, RK4
+        below 2.78 (the stability bounds of the two methods on the real axis).
+
+        Raises:
+            ValueError: naming the time constants and the step.
+        """
+        w, tau, tau_adapt, beta, _ = self.arrays()
+        n = len(tau)
+        jac = np.block([[(w - np.eye(n)) / tau[:, None], -beta * np.diag(1.0 / tau)],
+                        [np.diag(1.0 / tau_adapt), -np.diag(1.0 / tau_adapt)]])  # fmt: skip
+        rate = float(np.abs(np.linalg.eigvals(jac)).max())
+        bound = 2.0 if self.integrator == "euler" else 2.78
+        if not dt * rate < bound:
+            raise ValueError(
+                f"cpg: {self.integrator} at the physics step {dt:g} s is unstable for these "
+                f"time constants (step x fastest rate = {dt * rate:.3g}, must be < {bound}); "
+                f"raise cpg.tau_hip / cpg.tau_distal (smallest tau {float(tau.min()):g} s) "
+                "or lower env.physics.dt"
             )
 
     def arrays(self) -> tuple:

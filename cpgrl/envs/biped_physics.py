@@ -38,6 +38,7 @@ import pybullet
 from pybullet_utils import bullet_client
 
 from cpgrl.envs import kernels
+from cpgrl.validation import check_choice, check_float, check_int
 
 log = logging.getLogger(__name__)
 
@@ -144,14 +145,13 @@ class PhysicsConfig:
     gravity: float = GRAVITY
 
     def __post_init__(self):
-        if not (self.dt > 0 and math.isfinite(self.dt)):
-            raise ValueError(f"physics dt must be a positive number of seconds, got {self.dt!r}")
-        if self.knee not in ("limit", "torque"):
-            raise ValueError(f"knee must be 'limit' or 'torque', got {self.knee!r}")
-        if self.ground_force not in ("joint", "external"):
-            raise ValueError(
-                f"ground_force must be 'joint' or 'external', got {self.ground_force!r}"
-            )
+        check_float("env.physics.dt", self.dt, 0.0, 0.05, lo_open=True)
+        check_choice("env.physics.knee", self.knee, ("limit", "torque"))
+        check_choice("env.physics.ground_force", self.ground_force, ("joint", "external"))
+        for name in ("kg", "bg", "b1", "b2", "bk", "kk"):
+            check_float(f"env.physics.{name}", getattr(self, name), 0.0)
+        check_int("env.physics.solver_iterations", self.solver_iterations, 1)
+        check_float("env.physics.gravity", self.gravity)
 
 
 class BipedPhysics:
