@@ -52,14 +52,15 @@ def test_annealed_schedule_reaches_its_memory():
 
 # ---------------------------------------------------------------- statistics
 def test_lambda_one_statistics_are_batch_means():
-    """One unit (P = 1), lambda = 1, no ridge: the statistics are the batch means, plus
-    the new unit's prior chi^2 I weighing 1/t."""
+    """One unit (P = 1), lambda = 1, no ridge: the statistics are the batch means about
+    the unit's origin (the first sample), plus the new unit's prior chi^2 I weighing 1/t."""
     x, y = stream(300, 3)
     cfg = NGnetConfig(max_units=1, alpha=0.0, init_width=0.5, produce_error=math.inf)
     net = NGnet(3, 1, cfg)
     net.update_many(x, y)
     t = len(x)
-    xt = F.augment(x)
+    torch.testing.assert_close(net.origin[0], x[0])
+    xt = F.augment(x - x[0])
     prior = torch.zeros(4, 4, dtype=D64)
     prior[:3, :3] = 0.25 * torch.eye(3, dtype=D64)
     torch.testing.assert_close(net.s1[0], torch.tensor(1.0, dtype=D64))
@@ -249,16 +250,18 @@ def test_compiled_e_step_equals_the_torch_formulas():
 
     net, x, y = trained(dim=3, n=400, max_units=40)
     assert 2 <= net.n_units < net.capacity  # some dead units too
-    args = (net.mu, net.prec, net.logdet_cov, net.w, net.sigma2, net.alive)
+    args = (net.mu, net.prec, net.logdet_cov, net.w)
     xs, ys = stream(20, 3, seed=5, fn=lambda x: torch.cos(x[:, :1]))
     for xi, yi in zip(xs, ys):
         p = np.empty(net.capacity)
         maha = np.empty(net.capacity)
         log_px, p_max, err = kernels.estep(
-            xi.numpy(), yi.numpy(), *(t.numpy() for t in args), p, maha
-        )
-        p_ref, log_px_ref = F.posterior(xi[None], yi[None], *args[:4], net.sigma2, net.alive)
-        y_hat = F.predict(xi[None], *args[:4], net.alive)[0]
+            xi.numpy(), yi.numpy(), *(t.numpy() for t in args), net.origin.numpy(),
+            net.sigma2.numpy(), net.alive.numpy(), p, maha,
+        )  # fmt: skip
+        p_ref, log_px_ref = F.posterior(xi[None], yi[None], *args, net.sigma2, net.alive,
+                                        origin=net.origin)  # fmt: skip
+        y_hat = F.predict(xi[None], *args, net.alive, net.origin)[0]
         maha_ref = F.mahalanobis_sq(xi[None], net.mu, net.prec)[0]
         np.testing.assert_allclose(p, p_ref[0].numpy(), rtol=1e-9, atol=1e-12)
         assert log_px == pytest.approx(float(log_px_ref[0]), rel=1e-10)
@@ -272,4 +275,123 @@ def test_compiled_e_step_equals_the_torch_formulas():
     with torch.no_grad():
         fast = net(xs)
     torch.testing.assert_close(fast, net(xg).detach(), rtol=1e-10, atol=1e-12)
-    torch.testing.assert_close(fast, F.predict(xs, *args[:4], net.alive), rtol=1e-10, atol=1e-12)
+    torch.testing.assert_close(fast, F.predict(xs, *args, net.alive, net.origin), rtol=1e-10,
+                               atol=1e-12)  # fmt: skip
+
+
+@pytest.mark.parametrize("solver", ["recursive", "direct"])
+def test_compiled_statistics_step_equals_its_torch_twin(solver):
+    """kernels.accumulate and kernels.derive against online_em's plain-torch twins
+    (vectorised over units, written from the formulas, not from the loops)."""
+    import numpy as np
+
+    from cpgrl.ngnet import kernels
+
+    net, x, y = trained(dim=3, n=300, max_units=40, solver=solver)
+    xs, ys = stream(5, 3, seed=9, fn=lambda x: torch.cos(x[:, :1]))
+    for xi, yi in zip(xs, ys):
+        v = online_em._views(net)
+        p = np.empty(net.capacity)
+        maha = np.empty(net.capacity)
+        kernels.estep(xi.numpy(), yi.numpy(), v["mu"], v["prec"], v["logdet_cov"], v["w"],
+                      v["origin"], v["sigma2"], v["alive"], p, maha)  # fmt: skip
+        eta = 0.01
+        ref = online_em.accumulate_reference(net, xi, yi, p, eta)
+        cfg = net.config
+        kernels.accumulate(xi.numpy(), yi.numpy(), p, eta, cfg.alpha, cfg.var_floor,
+                           solver == "recursive", v["alive"], v["mu"], v["origin"], v["s1"],
+                           v["sx"], v["c"], v["b"], v["syy"], v["l"], v["w"], v["logdet_c"],
+                           v["pending"])  # fmt: skip
+        for k, want in ref.items():
+            torch.testing.assert_close(getattr(net, k), want, rtol=1e-9, atol=1e-10, msg=k)
+        online_em._derive(net)
+        for k, want in online_em.derive_reference(net).items():
+            torch.testing.assert_close(getattr(net, k)[net.alive], want, rtol=1e-9, atol=1e-10,
+                                       msg=k)  # fmt: skip
+
+
+# ---------------------------------------------------------------- numerical safety
+def _buffers(net):
+    return {k: v.clone() for k, v in net.state_dict().items()}
+
+
+def _assert_bitwise(net, before):
+    for k, v in net.state_dict().items():
+        assert torch.equal(before[k], v), k
+
+
+@pytest.mark.parametrize("where", ["refactor", "derive"])
+def test_a_failed_update_is_rolled_back_bitwise(monkeypatch, where):
+    """An error part-way through a step (after the statistics were changed), or a
+    non-finite state left behind, restores every buffer, the sample count and eta
+    included."""
+    net, x, y = trained(ridge_every=1)
+    before = _buffers(net)
+    if where == "refactor":
+
+        def boom(*args, **kw):
+            raise torch.linalg.LinAlgError("injected")
+
+        monkeypatch.setattr(online_em, "refactor", boom)
+    else:
+        real = online_em.kernels.derive
+
+        def poison(*args):
+            real(*args)
+            args[-2][:] = math.nan  # sigma2 of every unit
+
+        monkeypatch.setattr(online_em.kernels, "derive", poison)
+    with pytest.raises(online_em.NGnetUpdateError, match="state is left unchanged"):
+        net.update(x[0] + 0.01, y[0])
+    _assert_bitwise(net, before)
+    with pytest.raises(online_em.NGnetUpdateError):
+        net.update_many(x[:5] + 0.01, y[:5])  # a sequence is all or nothing too
+    _assert_bitwise(net, before)
+    monkeypatch.undo()
+    net.update(x[0] + 0.01, y[0])  # and the net still learns
+    assert int(net.t) == int(before["t"]) + 1
+
+
+def test_a_sample_whose_square_overflows_is_refused():
+    net, x, y = trained()
+    before = _buffers(net)
+    with pytest.raises(ValueError, match="square overflows"):
+        net.update(torch.full((3,), 1e155, dtype=D64), torch.zeros(1, dtype=D64))
+    with pytest.raises(ValueError, match="square overflows"):
+        net.update(torch.zeros(3, dtype=D64), torch.tensor([1e200], dtype=D64))
+    _assert_bitwise(net, before)
+
+
+def test_inputs_far_from_the_origin_learn_as_well_as_inputs_near_it():
+    """Each unit's statistics are about its own origin: the same problem shifted by 1e6
+    (where raw second moments are singular in float64) learns to the same accuracy,
+    without an error, and every buffer stays finite."""
+    x, y = stream(3000, 2, seed=3, fn=lambda x: torch.sin(3 * x[:, :1]) * x[:, 1:2])
+    cfg = NGnetConfig(init_width=0.3, lam=0.999)
+    near, far = NGnet(2, 1, cfg), NGnet(2, 1, cfg)
+    near.update_many(x, y)
+    far.update_many(x + 1e6, y)
+    assert all(torch.isfinite(b).all() for b in far.buffers())
+    xt, yt = stream(500, 2, seed=4, fn=lambda x: torch.sin(3 * x[:, :1]) * x[:, 1:2])
+    e_near, e_far = nmse(near, xt, yt), nmse(far, xt + 1e6, yt)
+    assert e_near < 0.05 and e_far < 1.5 * e_near + 0.01, (e_near, e_far)
+
+
+def test_the_same_sample_repeated_under_forgetting_keeps_its_target():
+    """The training critic's settings (lambda < 1): one sample repeated 10,000 times
+    collapses its unit's samples onto a point; the ridge's absolute floor keeps C regular
+    and the prediction stays at the target (it drifted to 2.6 from 0.7 before)."""
+    from cpgrl.ngnet.critic import CriticConfig
+
+    net = NGnet(19, 1, CriticConfig().ngnet)
+    g = torch.Generator().manual_seed(0)
+    xs = torch.randn(300, 19, generator=g, dtype=D64) * 0.5
+    net.update_many(xs, torch.sin(xs[:, :1]))
+    x0, y0 = xs[7], torch.tensor([0.7], dtype=D64)
+    worst = 0.0
+    for k in range(10_000):
+        net.update(x0, y0)
+        if k >= 1000:
+            worst = max(worst, abs(float(net(x0[None])[0, 0]) - 0.7) / 0.7)
+    assert worst < 0.01
+    assert float(torch.linalg.cond(net.c[net.alive]).max()) < 1e9

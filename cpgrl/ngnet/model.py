@@ -7,6 +7,7 @@ input; learning is the explicit :meth:`NGnet.update` (on-line EM, no gradients).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -14,6 +15,7 @@ from torch import nn
 
 from cpgrl.ngnet import functional as F
 from cpgrl.ngnet import kernels, online_em
+from cpgrl.validation import check_choice, check_float, check_int
 
 
 @dataclass
@@ -28,6 +30,10 @@ class NGnetConfig:
             (eta = 1/(a t + c)) or ``"annealed"`` (lam_start -> lam with time constant tau).
         lam, a, c, lam_start, tau: schedule constants.
         alpha: ridge for near-singular inputs, Sigma + alpha (tr Sigma / N) I.
+        var_floor: absolute floor of the ridge's variance term, so that
+            ``Sigma + alpha max(tr Sigma / N, var_floor) I`` stays regular where the samples
+            of a unit collapse onto one point (the same sample repeated); in the units of
+            the inputs squared.
         ridge_every: the recursive solver folds the ridge into its inverse every this
             many samples (1: exact at every step; larger: cheaper, exact at those steps).
         init_width: chi, the initial standard deviation of a new unit on every input
@@ -51,6 +57,7 @@ class NGnetConfig:
     lam_start: float = 0.9
     tau: float = 1000.0
     alpha: float = 0.1
+    var_floor: float = 1e-4
     ridge_every: int = 10
     init_width: float = 0.2
     sigma2_init: float = 0.01
@@ -63,14 +70,27 @@ class NGnetConfig:
     dtype: str = "float64"
 
     def __post_init__(self):
-        if self.solver not in ("recursive", "direct"):
-            raise ValueError(f"NGnet solver must be 'recursive' or 'direct', got {self.solver!r}")
-        if self.schedule not in ("constant", "inverse_linear", "annealed"):
-            raise ValueError(f"unknown eta schedule {self.schedule!r}")
-        if self.dtype not in ("float64", "float32"):
-            raise ValueError(f"NGnet dtype must be float64 or float32, got {self.dtype!r}")
-        if self.max_units < 1:
-            raise ValueError("max_units must be at least 1")
+        p = "ngnet."
+        check_int(p + "max_units", self.max_units, 1)
+        check_choice(p + "solver", self.solver, ("recursive", "direct"))
+        check_choice(p + "schedule", self.schedule, ("constant", "inverse_linear", "annealed"))
+        check_float(p + "lam", self.lam, 0.0, 1.0, lo_open=True)
+        check_float(p + "lam_start", self.lam_start, 0.0, 1.0, lo_open=True)
+        check_float(p + "a", self.a, 0.0, lo_open=True)
+        check_float(p + "c", self.c, 0.0)
+        check_float(p + "tau", self.tau, 0.0, lo_open=True)
+        check_float(p + "alpha", self.alpha, 0.0)
+        check_float(p + "var_floor", self.var_floor, 0.0)
+        check_int(p + "ridge_every", self.ridge_every, 1)
+        check_float(p + "init_width", self.init_width, 0.0, lo_open=True)
+        check_float(p + "sigma2_init", self.sigma2_init, 0.0, lo_open=True)
+        check_float(p + "sigma2_floor", self.sigma2_floor, 0.0, lo_open=True)
+        check_float(p + "new_unit_weight", self.new_unit_weight, 0.0, lo_open=True)
+        check_float(p + "produce_distance", self.produce_distance, 0.0, allow_inf=True)
+        check_float(p + "produce_error", self.produce_error, 0.0, allow_inf=True)
+        check_float(p + "delete_threshold", self.delete_threshold, 0.0)
+        check_int(p + "delete_patience", self.delete_patience, 0)
+        check_choice(p + "dtype", self.dtype, ("float64", "float32"))
 
 
 class NGnet(nn.Module):
@@ -102,17 +122,18 @@ class NGnet(nn.Module):
         buf("t", dtype=torch.long)  # () samples seen
         buf("eta")  # () current learning rate
         buf("s1", m)  # (M,) <<1>>
-        buf("sx", m, n)  # (M, N) <<x>>
-        buf("c", m, k, k)  # (M, K, K) <<x~ x~^T>> + ridge
+        buf("sx", m, n)  # (M, N) <<x - o>>
+        buf("c", m, k, k)  # (M, K, K) <<x~ x~^T>> + ridge, x~ = (x - o, 1)
         buf("l", m, k, k)  # (M, K, K) its inverse (recursive solver)
         buf("logdet_c", m)  # (M,) log|C|
         buf("b", m, d, k)  # (M, D, K) <<y x~^T>>
         buf("syy", m)  # (M,) <<|y|^2>>
         buf("pending", m)  # (M,) ridge in C not yet folded into L (recursive solver)
+        buf("origin", m, n)  # (M, N) where each unit was created: its statistics are about it
         buf("mu", m, n)  # (M, N) centres
         buf("prec", m, n, n)  # (M, N, N) Sigma^-1
         buf("logdet_cov", m)  # (M,) log|Sigma|
-        buf("w", m, d, k)  # (M, D, K) linear regressors W~ = (W, b)
+        buf("w", m, d, k)  # (M, D, K) linear regressors W~ = (W, b): q = W (x - o) + b
         buf("sigma2", m)  # (M,) output variances
         self.register_buffer(
             "init_width", torch.full((n,), float(self.config.init_width), dtype=dt)
@@ -131,6 +152,7 @@ class NGnet(nn.Module):
             "syy",
             "pending",
             "mu",
+            "origin",
             "w",
             "logdet_c",
             "logdet_cov",
@@ -161,6 +183,11 @@ class NGnet(nn.Module):
             raise ValueError(f"NGnet output must have {self.out_dim} entries, got {y.numel()}")
         if not (torch.isfinite(x).all() and torch.isfinite(y).all()):
             raise ValueError("NGnet sample has NaN or inf entries; the state is left unchanged")
+        if not (math.isfinite(float(x @ x)) and math.isfinite(float(y @ y))):
+            raise ValueError(
+                f"NGnet sample too large: its square overflows (max |x| = {float(x.abs().max()):.3g}, "
+                f"max |y| = {float(y.abs().max()):.3g}); scale the inputs. The state is left unchanged"
+            )
         return x, y
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -175,20 +202,24 @@ class NGnet(nn.Module):
         xf = x.reshape(-1, self.in_dim).to(self.mu.dtype)
         if (xf.requires_grad and torch.is_grad_enabled()) or xf.device.type != "cpu":
             # differentiable in x, or off the CPU: torch
-            out = F.predict(xf, self.mu, self.prec, self.logdet_cov, self.w, self.alive)
+            out = F.predict(
+                xf, self.mu, self.prec, self.logdet_cov, self.w, self.alive, self.origin
+            )
         else:  # the same formula, compiled (cpgrl.ngnet.kernels.predict)
             out = torch.empty(len(xf), self.out_dim, dtype=xf.dtype)
             v = online_em._views(self)
             kernels.predict(
                 xf.detach().contiguous().numpy(), v["mu"], v["prec"], v["logdet_cov"],
-                v["w"], v["alive"], out.numpy(),
+                v["w"], v["origin"], v["alive"], out.numpy(),
             )  # fmt: skip
         return out.reshape(*lead, self.out_dim).to(x.dtype)
 
     def grad_input(self, x: torch.Tensor) -> torch.Tensor:
         """Analytic ``dy/dx`` (D = 1), ``(B, N)``: the spec's section 4.3."""
         xf = x.reshape(-1, self.in_dim).to(self.mu.dtype)
-        return F.grad_input(xf, self.mu, self.prec, self.logdet_cov, self.w, self.alive).to(x.dtype)
+        return F.grad_input(
+            xf, self.mu, self.prec, self.logdet_cov, self.w, self.alive, self.origin
+        ).to(x.dtype)
 
     def update(self, x: torch.Tensor, y: torch.Tensor) -> dict:
         """One on-line EM step (no gradients); see :func:`online_em.update`."""
@@ -196,7 +227,8 @@ class NGnet(nn.Module):
 
     def update_many(self, xs: torch.Tensor, ys: torch.Tensor) -> dict:
         """On-line EM over the rows of ``xs`` ``(T, N)`` and ``ys`` ``(T, D)`` in order;
-        validated whole first. Returns mean diagnostics."""
+        validated whole first, and all or nothing: if any step fails, the state is
+        restored to what it was before the first. Returns mean diagnostics."""
         xs = torch.as_tensor(xs, dtype=self.mu.dtype).reshape(-1, self.in_dim)
         ys = torch.as_tensor(ys, dtype=self.mu.dtype).reshape(len(xs), -1)
         if ys.shape[-1] != self.out_dim:
@@ -205,10 +237,11 @@ class NGnet(nn.Module):
             raise ValueError("NGnet samples have NaN or inf entries; the state is left unchanged")
         produced = deleted = 0
         errs = []
-        for x, y in zip(xs, ys):
-            d = self.update(x, y)
-            produced += d["produced"]
-            deleted += d["deleted"]
-            errs.append(d["error"])
+        with online_em.transaction(self):
+            for x, y in zip(xs, ys):
+                d = online_em.update(self, x, y, atomic=False)
+                produced += d["produced"]
+                deleted += d["deleted"]
+                errs.append(d["error"])
         return {"produced": produced, "deleted": deleted, "units": self.n_units,
                 "mean_error": float(torch.tensor(errs).nanmean()) if errs else float("nan")}  # fmt: skip

@@ -7,24 +7,34 @@ Per sample (x, y), with P_i the E-step responsibilities:
     eta(t)     = 1 / (1 + lambda(t) / eta(t-1))                            (eq. 24)
 
 The input second moments are kept as ``C_i = <<x~ x~^T>>_i`` plus the ridge
-``alpha <<|x - mu_i|^2 / N>>_i`` on the x block, so that
+``alpha <<max(|x - mu_i|^2 / N, var_floor)>>_i`` on the x block, so that
 ``Sigma_i = C_i[:N,:N] / <<1>>_i - mu_i mu_i^T`` is regularised as
-``Sigma_i + alpha (tr Sigma_i / N) I``. Two M-step solvers read the same statistics:
-``"recursive"`` keeps ``L_i = C_i^-1`` by Sherman-Morrison (one rank-one update per
-sample, O(M N^2)) and the regressors by the recursive least-squares step; the ridge is
-folded into ``L_i`` by one rank-N Woodbury update every ``ridge_every`` samples (exact
-then; ``ridge_every = 1`` is exact always). ``"direct"`` solves with a batched Cholesky
-factorisation of ``C_i`` at every update, O(M N^3).
+``Sigma_i + alpha max(tr Sigma_i / N, var_floor) I``. Two M-step solvers read the same
+statistics: ``"recursive"`` keeps ``L_i = C_i^-1`` by Sherman-Morrison (one rank-one
+update per sample, O(M N^2)) and the regressors by the recursive least-squares step;
+every ``ridge_every`` samples ``L_i`` is re-factorised exactly from ``C_i`` (a batched
+Cholesky, which folds in the ridge accumulated since and resets the rounding drift of
+the rank-one updates). ``"direct"`` solves with a batched Cholesky factorisation of
+``C_i`` at every update, O(M N^3).
+
+**Numerical safety.** Unit ``i``'s statistics are about its own origin ``o_i`` (where it
+was created): ``x~ = (x - o_i, 1)``. The model is the paper's (the bias absorbs the
+shift), but ``C_i`` stays as well conditioned as the unit's spread allows, wherever the
+inputs lie (about the world origin, inputs at 1e6 make ``C_i`` singular in float64). The
+absolute ``var_floor`` keeps ``Sigma_i`` regular when a unit's samples collapse onto one
+point (the same sample repeated under forgetting). And an update is all or nothing
+(:func:`transaction`): any error, or a state that is not finite after it, restores every
+buffer bitwise and raises.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import numpy as np
 import torch
 
-from cpgrl.ngnet import functional as F
 from cpgrl.ngnet import kernels
 
 
@@ -77,45 +87,103 @@ def eta_sequence(
 
 
 # ---------------------------------------------------------------------- the update
+_BUFFERS = ("alive", "age", "low_count", "t", "eta", "s1", "sx", "c", "l", "logdet_c", "b",
+            "syy", "pending", "origin", "mu", "prec", "logdet_cov", "w", "sigma2")  # fmt: skip
+
+
+class NGnetUpdateError(ValueError):
+    """An on-line EM step failed (or left a non-finite state); the net is unchanged."""
+
+
+@contextlib.contextmanager
+def transaction(net):
+    """All or nothing: on any exception inside, or a non-finite state at the end, every
+    buffer is restored to its value on entry (bitwise) and :class:`NGnetUpdateError` is
+    raised (chained to the cause). Nested transactions join the outermost one."""
+    if net.__dict__.get("_in_transaction"):
+        yield
+        return
+    v = _views(net)
+    snap = net.__dict__.get("_snapshot")
+    if snap is None or any(snap[k].shape != v[k].shape for k in _BUFFERS):
+        snap = {k: np.empty_like(v[k]) for k in _BUFFERS}
+        net.__dict__["_snapshot"] = snap
+    for k in _BUFFERS:
+        np.copyto(snap[k], v[k])
+    net.__dict__["_in_transaction"] = True
+    try:
+        yield
+        if not _state_ok(net):
+            raise FloatingPointError("the statistics of a unit are no longer finite")
+    except Exception as err:
+        v = _views(net)
+        for k in _BUFFERS:
+            np.copyto(v[k], snap[k])
+        if isinstance(err, NGnetUpdateError):
+            raise
+        raise NGnetUpdateError(
+            f"NGnet update failed ({type(err).__name__}: {err}); the state is left unchanged"
+        ) from err
+    finally:
+        net.__dict__["_in_transaction"] = False
+
+
+def _state_ok(net) -> bool:
+    v = _views(net)
+    return bool(kernels.state_ok(v["alive"], v["s1"], v["sx"], v["l"], v["b"], v["w"], v["syy"],
+                                 v["logdet_c"], v["mu"], v["prec"], v["logdet_cov"], v["sigma2"]))  # fmt: skip
+
+
 def _derive(net) -> None:
     """M-step read-out of the statistics: mu, Sigma^-1, log|Sigma|, W~, sigma^2."""
     if net.config.solver == "direct":
-        chol, info = torch.linalg.cholesky_ex(net.c)
-        bad = (info != 0) & net.alive
-        if bad.any():  # an ill-conditioned unit: keep its previous inverse
-            chol = torch.where(bad[:, None, None], torch.linalg.cholesky(net.l.inverse()), chol)
-        net.l.copy_(torch.cholesky_inverse(chol))
-        net.logdet_c.copy_(2 * torch.log(torch.diagonal(chol, dim1=-2, dim2=-1)).sum(-1))
-        torch.bmm(net.b, net.l, out=net.w)
+        refactor(net, net.alive)
     v = _views(net)
     kernels.derive(
         v["alive"], v["s1"], v["sx"], v["l"], v["b"], v["w"], v["syy"], v["logdet_c"],
-        v["mu"], v["prec"], v["logdet_cov"], v["sigma2"], net.config.sigma2_floor,
+        v["origin"], v["mu"], v["prec"], v["logdet_cov"], v["sigma2"], net.config.sigma2_floor,
     )  # fmt: skip
 
 
+def refactor(net, sel: torch.Tensor) -> None:
+    """``L_i = C_i^-1`` and ``log|C_i|`` exactly, by a batched Cholesky factorisation of
+    ``C_i`` (ridge included), and the regressors ``W~_i = <<y x~^T>>_i L_i``, for the units
+    in ``sel``. Raises ``torch.linalg.LinAlgError`` where a ``C_i`` is not positive definite
+    (only a corrupted state can be: the ridge's floor keeps every ``C_i`` regular)."""
+    if not bool(sel.any()):
+        return
+    c = net.c[sel]
+    chol, info = torch.linalg.cholesky_ex(c)
+    if bool((info != 0).any()):
+        raise torch.linalg.LinAlgError("a unit's second-moment matrix is not positive definite")
+    l = torch.cholesky_inverse(chol)
+    net.l[sel] = l
+    net.logdet_c[sel] = 2 * torch.log(torch.diagonal(chol, dim1=-2, dim2=-1)).sum(-1)
+    net.w[sel] = net.b[sel] @ l
+    net.pending[sel] = 0.0
+
+
 def _produce(net, x, y, eta: float) -> int:
-    """Create a unit at (x, y): mu = x, Sigma = diag(chi^2), W~ = (0, y), sigma^2 = sigma0^2,
-    with statistics of weight ``eta`` consistent with those values. Returns its index."""
+    """Create a unit at (x, y): origin and mu = x, Sigma = diag(chi^2), W~ = (0, y),
+    sigma^2 = sigma0^2, with statistics of weight ``eta`` consistent with those values
+    (about the unit's origin, ``C = w0 diag(chi^2, 1)``). Returns its index."""
     free = torch.nonzero(~net.alive).flatten()
     i = int(free[0])
     cfg = net.config
     n, k = net.in_dim, net.in_dim + 1
     w0 = max(eta * cfg.new_unit_weight, 1e-12)
-    xt = F.augment(x[None])[0]
-    cov = torch.diag(net.init_width**2)
-    c = torch.zeros(k, k, dtype=x.dtype)
-    c[:n, :n] = cov + torch.outer(x, x)
-    c[:n, n] = c[n, :n] = x
-    c[n, n] = 1.0
+    diag = torch.ones(k, dtype=x.dtype)
+    diag[:n] = net.init_width**2
     wt = torch.zeros(net.out_dim, k, dtype=x.dtype)
     wt[:, n] = y
+    net.origin[i] = x
     net.s1[i] = w0
-    net.sx[i] = w0 * x
-    net.c[i] = w0 * c
-    net.l[i] = torch.linalg.inv(net.c[i])
-    net.logdet_c[i] = torch.linalg.slogdet(net.c[i])[1]
-    net.b[i] = w0 * y[:, None] * xt[None, :]
+    net.sx[i] = 0.0
+    net.c[i] = torch.diag(w0 * diag)
+    net.l[i] = torch.diag(1.0 / (w0 * diag))
+    net.logdet_c[i] = torch.log(w0 * diag).sum()
+    net.b[i] = 0.0
+    net.b[i, :, n] = w0 * y
     net.syy[i] = w0 * ((y**2).sum() + net.out_dim * cfg.sigma2_init)
     net.pending[i] = 0.0
     net.w[i] = wt
@@ -126,19 +194,29 @@ def _produce(net, x, y, eta: float) -> int:
 
 
 @torch.no_grad()
-def update(net, x: torch.Tensor, y: torch.Tensor) -> dict:
+def update(net, x: torch.Tensor, y: torch.Tensor, atomic: bool = True) -> dict:
     """One on-line EM step on the sample ``(x, y)`` (shapes ``(N,)`` and ``(D,)``).
 
-    The input is validated before anything changes: a wrong width or a non-finite
-    value raises ``ValueError`` and leaves the state as it was.
+    The input is validated before anything changes: a wrong width, a non-finite value or
+    one whose square overflows raises ``ValueError``. The step is all or nothing
+    (:func:`transaction`, unless the caller holds one: ``atomic=False``): on any failure
+    every buffer, the sample count and eta included, is as it was, and
+    :class:`NGnetUpdateError` is raised.
 
     Returns:
         diagnostics: ``log_likelihood`` (log P(x, y) before the step), ``eta``, ``units``,
         ``produced`` (0/1), ``deleted`` (count), ``max_responsibility``, ``error``
         (|y - y_hat(x)| before the step).
     """
-    cfg = net.config
     x, y = net.check_sample(x, y)
+    if not atomic:
+        return _update(net, x, y)
+    with transaction(net):
+        return _update(net, x, y)
+
+
+def _update(net, x, y) -> dict:
+    cfg = net.config
     # --- learning rate
     t = int(net.t) + 1
     if t == 1:
@@ -163,11 +241,18 @@ def update(net, x: torch.Tensor, y: torch.Tensor) -> dict:
     p = np.empty(net.capacity, dtype=xn.dtype)
     maha = np.empty(net.capacity, dtype=xn.dtype)
     log_px, p_max, err = kernels.estep(
-        xn, yn, v["mu"], v["prec"], v["logdet_cov"], v["w"], v["sigma2"], v["alive"], p, maha
-    )
+        xn, yn, v["mu"], v["prec"], v["logdet_cov"], v["w"], v["origin"], v["sigma2"],
+        v["alive"], p, maha,
+    )  # fmt: skip
+    unexplained = log_px == -math.inf  # P(x, y, i) underflows to 0 for every unit
+    if not (math.isfinite(err) and (unexplained or math.isfinite(log_px))):
+        raise FloatingPointError(f"E-step not finite (log P = {log_px}, error = {err})")
+    if unexplained and n_alive >= cfg.max_units:
+        raise FloatingPointError("no unit gives the sample a finite density and the net is "
+                                 f"at its capacity of {cfg.max_units} units")  # fmt: skip
     diag.update(log_likelihood=log_px, max_responsibility=p_max, error=err)
     # --- unit production: a sample no unit explains
-    if (
+    if unexplained or (
         math.sqrt(maha.min() / net.in_dim) > cfg.produce_distance
         and err > cfg.produce_error
         and n_alive < cfg.max_units
@@ -178,12 +263,12 @@ def update(net, x: torch.Tensor, y: torch.Tensor) -> dict:
         # eta(1) = 1 only ever meets an empty net (the first sample makes the first unit);
         # units that exist before that (e.g. loaded) get at most half the weight
         kernels.accumulate(
-            xn, yn, p, min(eta, 0.5), cfg.alpha, cfg.solver == "recursive", v["alive"],
-            v["mu"], v["s1"], v["sx"], v["c"], v["b"], v["syy"], v["l"], v["w"],
-            v["logdet_c"], v["pending"],
+            xn, yn, p, min(eta, 0.5), cfg.alpha, cfg.var_floor, cfg.solver == "recursive",
+            v["alive"], v["mu"], v["origin"], v["s1"], v["sx"], v["c"], v["b"], v["syy"],
+            v["l"], v["w"], v["logdet_c"], v["pending"],
         )  # fmt: skip
-        if cfg.solver == "recursive" and cfg.alpha > 0 and t % cfg.ridge_every == 0:
-            apply_ridge(net)
+        if cfg.solver == "recursive" and t % cfg.ridge_every == 0:
+            refactor(net, net.alive)
     # --- M-step
     _derive(net)
     # --- unit deletion: <<1>> below threshold for longer than the memory
@@ -202,10 +287,6 @@ def update(net, x: torch.Tensor, y: torch.Tensor) -> dict:
     return diag
 
 
-_BUFFERS = ("alive", "age", "low_count", "s1", "sx", "c", "l", "logdet_c", "b", "syy",
-            "pending", "mu", "prec", "logdet_cov", "w", "sigma2")  # fmt: skip
-
-
 def _views(net) -> dict:
     """Numpy views (shared memory) of the buffers the compiled kernels update in place,
     cached on the net while each buffer's storage is where its view points
@@ -220,21 +301,60 @@ def _views(net) -> dict:
     return views
 
 
-def apply_ridge(net) -> None:
-    """Fold the pending ridge ``R_i E_N`` into ``L_i`` by Woodbury (rank N), then make the
-    regressors exact, ``W~_i = <<y x~^T>>_i L_i``."""
-    n = net.in_dim
-    sel = net.alive & (net.pending > 0)
-    if not sel.any():
-        return
-    l = net.l[sel]
-    r = net.pending[sel]
-    # L' = L - r L U (I + r U^T L U)^-1 U^T L, stable for small r
-    s = torch.eye(n, dtype=l.dtype) + r[:, None, None] * l[:, :n, :n]
-    chol = torch.linalg.cholesky(0.5 * (s + s.transpose(-1, -2)))
-    top = l[:, :n, :]  # (m, N, K) = U^T L
-    l_new = l - r[:, None, None] * (top.transpose(-1, -2) @ torch.cholesky_solve(top, chol))
-    net.l[sel] = 0.5 * (l_new + l_new.transpose(-1, -2))
-    net.logdet_c[sel] += 2 * torch.log(torch.diagonal(chol, dim1=-2, dim2=-1)).sum(-1)
-    net.w[sel] = net.b[sel] @ net.l[sel]
-    net.pending[sel] = 0.0
+# ---------------------------------------------------------------------- torch twin
+def accumulate_reference(net, x, y, p, eta: float) -> dict:
+    """The statistics step of :func:`kernels.accumulate` in plain torch, vectorised over
+    units, from the net's current buffers; returns the new ``s1, sx, c, b, syy`` and, for
+    the recursive solver, ``l, w, logdet_c, pending`` (the net is not changed). The
+    kernel's independent twin, for the tests."""
+    cfg = net.config
+    live = net.alive
+    wi = eta * torch.as_tensor(p, dtype=x.dtype) * live
+    keep = 1.0 - eta
+    xs = x[None] - net.origin  # (M, N)
+    xt = torch.cat([xs, torch.ones(len(xs), 1, dtype=x.dtype)], -1)  # (M, K)
+    dev = ((x[None] - net.mu) ** 2).sum(-1) / net.in_dim
+    ridge = cfg.alpha * torch.clamp(dev, min=cfg.var_floor) * wi
+    eye = torch.zeros(net.in_dim + 1, dtype=x.dtype)
+    eye[:-1] = 1.0
+    sel = lambda new, old: torch.where(live.reshape(-1, *[1] * (new.dim() - 1)), new, old)  # noqa: E731
+    out = {
+        "s1": sel(net.s1 * keep + wi, net.s1),
+        "sx": sel(net.sx * keep + wi[:, None] * xs, net.sx),
+        "c": sel(
+            net.c * keep
+            + wi[:, None, None] * xt[:, :, None] * xt[:, None, :]
+            + ridge[:, None, None] * torch.diag(eye),
+            net.c,
+        ),  # fmt: skip
+        "b": sel(net.b * keep + wi[:, None, None] * y[None, :, None] * xt[:, None, :], net.b),
+        "syy": sel(net.syy * keep + wi * (y @ y), net.syy),
+    }
+    if cfg.solver == "recursive":
+        s = wi / keep
+        lx = (net.l @ xt[:, :, None])[..., 0]  # (M, K)
+        denom = 1.0 + s * (lx * xt).sum(-1)
+        l_new = (net.l - (s / denom)[:, None, None] * lx[:, :, None] * lx[:, None, :]) / keep
+        resid = y[None] - (net.w @ xt[:, :, None])[..., 0]  # (M, D)
+        w_new = net.w + (wi[:, None] * resid)[:, :, None] * (l_new @ xt[:, :, None])[:, None, :, 0]
+        out.update(
+            l=sel(l_new, net.l), w=sel(w_new, net.w),
+            logdet_c=sel(net.logdet_c + (net.in_dim + 1) * math.log(keep) + torch.log(denom),
+                         net.logdet_c),
+            pending=sel(net.pending * keep + ridge, net.pending),
+        )  # fmt: skip
+    return out
+
+
+def derive_reference(net) -> dict:
+    """:func:`kernels.derive` in plain torch from the net's statistics: ``mu``, ``prec``,
+    ``logdet_cov``, ``sigma2`` of the live units (the kernel's twin, for the tests)."""
+    live = net.alive
+    s1 = net.s1[live]
+    n, k = net.in_dim, net.in_dim + 1
+    mu = net.origin[live] + net.sx[live] / s1[:, None]
+    prec = s1[:, None, None] * net.l[live][:, :n, :n]
+    logdet_cov = net.logdet_c[live] - k * torch.log(s1)
+    fit = (net.w[live] * net.b[live]).sum((-1, -2))
+    sigma2 = torch.clamp((net.syy[live] - fit) / (net.out_dim * s1), min=net.config.sigma2_floor)
+    return {"mu": mu, "prec": prec, "logdet_cov": logdet_cov, "sigma2": sigma2}
