@@ -185,3 +185,57 @@ def test_env_cpg_equals_the_torch_module(integrator):
         torch.testing.assert_close(torch.as_tensor(env._v[0]), v, rtol=1e-12, atol=1e-12)
         tau = y_last @ torch.as_tensor(TORQUE_MATRIX)
         torch.testing.assert_close(td["torques"][:4].double(), tau[:4], rtol=1e-5, atol=1e-4)
+
+
+def _all_finite(td) -> bool:
+    return all(torch.isfinite(v).all() for v in td.values(True, True) if v.is_floating_point())
+
+
+def test_a_cpg_blowup_ends_the_episode_flagged_with_finite_outputs():
+    """The CPG's state is inside the blow-up check: time constants far below the physics
+    step make Euler diverge in one interval; the step reports nonfinite=True, done=True,
+    and every output (the CPG state and the torques included) is the last finite one.
+    The config itself is refused up front (CPGConfig.check_step); here the constants are
+    changed under a built env to reach the run-time check."""
+    env = VirtualBipedEnv(batch_size=(2,))
+    unstable = CPGConfig()
+    unstable.tau_distal = 1e-5
+    env._cpg_params = unstable.arrays()
+    td = env.reset()
+    td["action"] = torch.zeros(2, 12)
+    out = env.step(td)["next"]
+    assert out["nonfinite"].all() and out["terminated"].all() and out["done"].all()
+    assert not out["fall"].any()
+    assert _all_finite(out)
+    torch.testing.assert_close(out["cpg", "u"], torch.zeros(2, 12))  # the state before it
+    assert float(out["reward"].abs().sum()) == 0.0
+    with pytest.raises(ValueError, match="cpg: euler at the physics step 0.001 s is unstable"):
+        VirtualBipedEnv(cpg=unstable)
+
+
+def test_an_absurd_drive_is_a_blowup_not_a_nan():
+    env = VirtualBipedEnv(VirtualEnvConfig(action_limit=1e30))
+    td = env.reset()
+    td["action"] = torch.full((12,), 1e30)
+    out = env.step(td)["next"]
+    assert out["nonfinite"].item() and out["done"].item() and _all_finite(out)
+
+
+def test_reset_never_returns_an_invalid_state_silently(monkeypatch):
+    env = VirtualBipedEnv()
+    bad = (np.array([0.0, 1.09, np.nan, 0.0, 0.0, 0.0]), np.zeros(6))
+    monkeypatch.setattr(env, "_initial_state", lambda: bad)
+    with pytest.raises(RuntimeError, match="start state is invalid"):
+        env.reset()
+
+
+@pytest.mark.parametrize("field,value,key", [
+    ("init_noise", float("inf"), "env.init_noise"), ("init_noise", float("nan"), "env.init_noise"),
+    ("init_noise", -0.1, "env.init_noise"), ("blowup_velocity", 0.0, "env.blowup_velocity"),
+    ("blowup_velocity", float("nan"), "env.blowup_velocity"),
+    ("blowup_height", 1.0, "env.blowup_height"), ("push_duration_s", 0.0, "env.push_duration_s"),
+    ("n_substeps", 30.0, "env.n_substeps"), ("fall_height", 1.2, "env.fall_height"),
+])  # fmt: skip
+def test_invalid_env_configs_are_refused_naming_the_key(field, value, key):
+    with pytest.raises(ValueError, match=key.replace(".", r"\.")):
+        VirtualEnvConfig(**{field: value})

@@ -60,6 +60,7 @@ from cpgrl.envs.biped_physics import (
     BipedPhysics,
     PhysicsConfig,
 )
+from cpgrl.validation import check_float, check_int
 
 log = logging.getLogger(__name__)
 
@@ -105,12 +106,24 @@ class BipedEnvConfig:
     def __post_init__(self):
         if isinstance(self.physics, dict):
             self.physics = PhysicsConfig(**self.physics)
-        if int(self.n_substeps) != self.n_substeps or self.n_substeps < 1:
-            raise ValueError(f"n_substeps must be a positive integer, got {self.n_substeps!r}")
-        if not self.episode_s > 0:
-            raise ValueError(f"episode_s must be positive, got {self.episode_s!r}")
+        check_int("env.n_substeps", self.n_substeps, 1)
+        check_float("env.episode_s", self.episode_s, 0.0, lo_open=True)
+        start_z = REFERENCE_Q0[1]
+        check_float("env.fall_height", self.fall_height, hi=start_z, hi_open=True)
+        check_float("env.init_noise", self.init_noise, 0.0, 1.0)
+        check_float("env.height_weight", self.height_weight)
+        check_float("env.speed_weight", self.speed_weight)
         if len(self.torque_limits) != 6:
-            raise ValueError(f"torque_limits needs 6 entries, got {len(self.torque_limits)}")
+            raise ValueError(f"env.torque_limits needs 6 entries, got {len(self.torque_limits)}")
+        for k, lim in enumerate(self.torque_limits):
+            check_float(f"env.torque_limits[{k}]", lim, 0.0, lo_open=True)
+        check_float("env.blowup_velocity", self.blowup_velocity, 0.0, lo_open=True, allow_inf=True)
+        # the body starts with its hip at start_z: a lower limit would flag every reset
+        check_float("env.blowup_height", self.blowup_height, start_z, lo_open=True, allow_inf=True)
+        if self.push_time_s is not None:
+            check_float("env.push_time_s", self.push_time_s, 0.0)
+        check_float("env.push_impulse_ns", self.push_impulse_ns)
+        check_float("env.push_duration_s", self.push_duration_s, 0.0, lo_open=True)
 
     @property
     def control_dt(self) -> float:
@@ -171,6 +184,7 @@ class TagaBipedEnv(EnvBase):
         # done flags (fall, terminated, truncated, nonfinite) of the last step
         self._last_done = tuple(np.zeros(self.n_envs, dtype=bool) for _ in range(4))
         self._layout = None  # keys, sizes, width of the float outputs (at the first _pack)
+        self._last_buf = None  # the float outputs of the last step (all finite)
         self._bounds = None  # (action spec, low, high) as arrays
         self._make_specs()
 
@@ -208,8 +222,10 @@ class TagaBipedEnv(EnvBase):
         self._rng = np.random.default_rng(seed)
 
     # ------------------------------------------------------------------ hooks
-    def _begin_interval(self, action: np.ndarray, alive: np.ndarray) -> None:
-        """Prepare a control interval (the virtual system integrates its CPG here)."""
+    def _begin_interval(self, action: np.ndarray, alive: np.ndarray) -> np.ndarray | None:
+        """Prepare a control interval (the virtual system integrates its CPG here).
+        Returns the envs whose internal state became non-finite (a blow-up), or None."""
+        return None
 
     def _torques(self, action: np.ndarray, k: int) -> np.ndarray:
         """Model torques ``(n, 6)`` for physics step ``k`` of the interval (here: the
@@ -258,7 +274,12 @@ class TagaBipedEnv(EnvBase):
         idx = np.flatnonzero(mask)
         for i in idx:
             q, dq = self._initial_state()
-            self.physics[i].reset(q, dq)
+            if not np.isfinite(self.physics[i].reset(q, dq)).all():
+                raise RuntimeError(
+                    f"env {i}: the start state is invalid (q = {np.round(q, 4).tolist()}, "
+                    f"dq = {np.round(dq, 4).tolist()}): non-finite, or beyond "
+                    "env.blowup_velocity / env.blowup_height"
+                )
         self._steps[idx] = 0
         self._dead[idx] = False
         for flags in self._last_done:
@@ -283,7 +304,11 @@ class TagaBipedEnv(EnvBase):
         pushing = push_t is not None and any(
             p.time < push_t + c.push_duration_s and p.time + c.control_dt > push_t for _, p in live
         )
-        self._begin_interval(action, alive)
+        lost_inside = self._begin_interval(action, alive)
+        if lost_inside is not None and lost_inside.any():
+            for i in np.flatnonzero(lost_inside & alive):
+                self._blow_up(i, blown, alive)
+            live = [(i, p) for i, p in live if alive[i]]
         for k in range(c.n_substeps):
             tau = self._torques(action, k)
             lost = False
@@ -319,6 +344,25 @@ class TagaBipedEnv(EnvBase):
         self._last_done = (fall, terminated, truncated, blown)
         return self._pack(r_h, r_s, r_h + r_s, fall, blown, terminated, truncated)
 
+    def _flag_nonfinite(self, buf: np.ndarray, flags: np.ndarray, reset: bool) -> None:
+        """The last line of defence: a row of the outputs with a non-finite value (which
+        the checks upstream should have caught) ends that env's episode as a blow-up and
+        repeats its previous, finite outputs; after a reset it is an error."""
+        bad = ~np.isfinite(buf).all(axis=1)
+        if not bad.any():
+            return
+        rows = np.flatnonzero(bad).tolist()
+        if reset or self._last_buf is None:
+            raise RuntimeError(f"reset produced non-finite outputs in envs {rows}: the start "
+                               "state is invalid (check env.init_noise and the physics)")  # fmt: skip
+        log.warning("envs %s: non-finite outputs, ended as a blow-up", rows)
+        buf[bad] = self._last_buf[bad]
+        flags[bad, 1:3] = True  # nonfinite, terminated
+        flags[bad, 0] = flags[bad, 3] = False  # not a fall, not truncated
+        self._dead[bad] = True
+        fall, terminated, truncated, blown = self._last_done
+        fall[bad], terminated[bad], truncated[bad], blown[bad] = False, True, False, True
+
     def _blow_up(self, i: int, blown: np.ndarray, alive: np.ndarray) -> bool:
         log.warning("env %d: simulator blow-up at t=%.4f s", i, self.physics[i].time)
         blown[i], alive[i], self._dead[i] = True, False, True
@@ -343,7 +387,9 @@ class TagaBipedEnv(EnvBase):
         flags = np.empty((n, 5), dtype=bool)
         flags[:, 0], flags[:, 1], flags[:, 2] = fall, blown, terminated
         flags[:, 3] = False if truncated is None else truncated
+        self._flag_nonfinite(buf, flags, reset_mask is not None)
         np.logical_or(flags[:, 2], flags[:, 3], out=flags[:, 4])
+        self._last_buf = buf
         floats = torch.from_numpy(buf).view(*bs, width)
         bools = torch.from_numpy(flags).view(*bs, 5)
         if self.device != floats.device:

@@ -50,8 +50,8 @@ def body_substep(x, dx, z, dz, qh_r, dqh_r, qk_r, dqk_r, qh_l, dqh_l, qk_l, dqk_
         applied: (6,) written with the model torques as applied (ankles gated when
             ``params[P_GATE_ANKLE]``).
         params: (N_PARAMS,), see the ``P_*`` indices; a velocity of magnitude
-            ``params[P_V_LIMIT]``, a hip above ``params[P_Z_LIMIT]`` or a non-finite value
-            makes the state invalid (a simulator blow-up).
+            ``params[P_V_LIMIT]``, a hip above ``params[P_Z_LIMIT]``, a non-finite state
+            or a non-finite torque or push makes the step invalid (a blow-up).
 
     Returns:
         ``(valid, f_hip_x, f_hip_z, tau_hip_r, tau_knee_r, tau_hip_l, tau_knee_l)``: the
@@ -67,6 +67,11 @@ def body_substep(x, dx, z, dz, qh_r, dqh_r, qk_r, dqk_r, qh_l, dqh_l, qk_l, dqk_
         if not abs(dq[i]) < v_limit:  # also catches NaN
             return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     if not (math.isfinite(total) and z < params[P_Z_LIMIT]):
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    applied_sum = hip_force
+    for i in range(6):
+        applied_sum += tr[i]
+    if not math.isfinite(applied_sum):  # a torque or the push is not finite
         return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     gate_ankle = params[P_GATE_ANKLE] != 0.0
     joint = np.empty(4)

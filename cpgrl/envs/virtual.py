@@ -34,6 +34,11 @@ from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs import kernels
 from cpgrl.envs.biped_env import BipedEnvConfig, TagaBipedEnv
 from cpgrl.envs.reference import TORQUE_MATRIX
+from cpgrl.validation import check_float
+
+# A neuron state beyond this magnitude is a blow-up of the CPG's integration (Taga's gait
+# keeps |u| below about 10; the action is bounded by ``action_limit``).
+CPG_STATE_LIMIT = 1e6
 
 
 @dataclass
@@ -50,6 +55,10 @@ class VirtualEnvConfig(BipedEnvConfig):
 
     n_substeps: int = 30
     action_limit: float = 50.0
+
+    def __post_init__(self):
+        super().__post_init__()
+        check_float("env.action_limit", self.action_limit, 0.0, lo_open=True)
 
 
 class VirtualBipedEnv(TagaBipedEnv):
@@ -71,12 +80,14 @@ class VirtualBipedEnv(TagaBipedEnv):
     ):
         config = config or VirtualEnvConfig()
         self.cpg_config = cpg or CPGConfig()
+        self.cpg_config.check_step(config.physics.dt)
         n = int(np.prod(batch_size)) if len(batch_size) else 1
         self._cpg_params = self.cpg_config.arrays()
         self._u = np.zeros((n, matsuoka.N_NEURONS))
         self._v = np.zeros((n, matsuoka.N_NEURONS))
         self._tau = np.zeros((n, 6))
         self._tau_seq = np.zeros((config.n_substeps, n, 6))
+        self._uv_prev = (np.zeros_like(self._u), np.zeros_like(self._v))
         super().__init__(config, batch_size=batch_size, seed=seed, device=device)
 
     def _make_action_spec(self):
@@ -98,11 +109,20 @@ class VirtualBipedEnv(TagaBipedEnv):
     def _begin_interval(self, action, alive):
         # The CPG does not see the body inside an interval (u is held), so its whole
         # interval is integrated at once: the torques of every physics step.
+        np.copyto(self._uv_prev[0], self._u)
+        np.copyto(self._uv_prev[1], self._v)
         kernels.cpg_interval(
             self._u, self._v, action, alive, self.config.physics.dt, self.config.n_substeps,
             *self._cpg_params, TORQUE_MATRIX, self.cpg_config.integrator == "rk4",
             self._tau_seq,
         )  # fmt: skip
+        lost = ~(
+            (np.abs(self._u) < CPG_STATE_LIMIT).all(1) & (np.abs(self._v) < CPG_STATE_LIMIT).all(1)
+        )
+        if lost.any():  # a CPG blow-up: keep its last finite state for the outputs
+            self._u[lost] = self._uv_prev[0][lost]
+            self._v[lost] = self._uv_prev[1][lost]
+        return lost
 
     def _torques(self, action, k):
         return self._tau_seq[k]
