@@ -17,3 +17,6 @@ hydra:
     subdir: ${ppo.env}_seed${seed}_${hydra.job.num}
   job:
     chdir: false
+  # the recipe writes the run's own config.yaml; Hydra's .hydra/ copy would be rewritten
+  # by every resume with the resuming command line's values
+  output_subdir: null

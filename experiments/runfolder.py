@@ -1,13 +1,46 @@
-"""What every recipe does to its Hydra run folder: find it, save the resolved config,
-and end with a JSON file that is also the last stdout line."""
+"""What every recipe does to its Hydra run folder: find it, start or resume a run in it,
+write files atomically, and end with a JSON file that is also the last stdout line.
+
+A run folder holds one run. A fresh start into a folder that already holds one is
+refused; ``resume=true`` continues the run with the config saved in the folder (the
+command line's values are compared with it: only the keys a recipe lists as safe to
+change, such as ``algo.episodes``, may differ; any other difference is refused, naming
+each key). Every start is recorded in ``invocations.jsonl``.
+"""
 
 from __future__ import annotations
 
+import datetime
 import json
+import math
+import os
+import signal
+import sys
 from pathlib import Path
 
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
+
+# files that mean "a run lives here" (Hydra's own log and .hydra/ do not)
+RUN_FILES = ("config.yaml", "episodes.csv", "checkpoint.pt", "checkpoint.prev.pt",
+             "summary.json", "logs")  # fmt: skip
+
+
+class RunError(Exception):
+    """A problem with the run folder or the command line, reported as one line."""
+
+
+def run_config(dcfg: DictConfig, schema: type | None = None):
+    """The validated dataclass config of ``dcfg`` (a composed config, or a saved one
+    given with its ``schema``); any bad value is a :class:`RunError` naming the key."""
+    from omegaconf.errors import OmegaConfBaseException
+
+    from cpgrl.config import to_dataclass, typed
+
+    try:
+        return to_dataclass(dcfg if schema is None else typed(dcfg, schema))
+    except (ValueError, OmegaConfBaseException) as err:
+        raise RunError(f"invalid config: {err}") from None
 
 
 def run_folder() -> Path:
@@ -15,14 +48,150 @@ def run_folder() -> Path:
     return Path(HydraConfig.get().runtime.output_dir)
 
 
+def command_overrides() -> list[str]:
+    """The overrides of this job as given on the command line (``key=value``)."""
+    try:
+        return list(HydraConfig.get().overrides.task)
+    except ValueError:  # not under Hydra (a test calling the function directly)
+        return []
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and a rename: a kill leaves
+    the old file or the new one, never a part."""
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def to_yaml(dcfg: DictConfig) -> str:
+    return OmegaConf.to_yaml(dcfg, resolve=True)
+
+
 def save_config(out: Path, dcfg: DictConfig) -> str:
-    """Write ``config.yaml`` (resolved) and return its text."""
-    text = OmegaConf.to_yaml(dcfg, resolve=True)
-    (out / "config.yaml").write_text(text)
+    """Write ``config.yaml`` (resolved, atomically) and return its text."""
+    text = to_yaml(dcfg)
+    write_atomic(out / "config.yaml", text)
     return text
 
 
+def existing_run_files(out: Path) -> list[str]:
+    return [name for name in RUN_FILES if (out / name).exists()]
+
+
+def check_fresh(out: Path) -> None:
+    """Refuse a fresh start into a folder that already holds a run."""
+    found = existing_run_files(out)
+    if found:
+        raise RunError(
+            f"{out} already holds a run ({', '.join(found)}): continue it with "
+            f"'resume=true hydra.run.dir={out}', or give a new hydra.run.dir (or delete the "
+            "folder) to start afresh"
+        )
+
+
+def _plain(node):
+    if isinstance(node, DictConfig) or OmegaConf.is_list(node):
+        return OmegaConf.to_container(node, resolve=True)
+    return node
+
+
+def resumed_config(out: Path, current: DictConfig, resumable: tuple[str, ...],
+                   overrides: list[str] | None = None) -> tuple[DictConfig, dict]:  # fmt: skip
+    """The run's own config (``out/config.yaml``) with the command line's changes to the
+    ``resumable`` keys applied.
+
+    Args:
+        out: the run folder; current: the config composed from this command line;
+        resumable: keys that may change on resume (e.g. ``("algo.episodes",)``);
+        overrides: the command line's overrides (default: this Hydra job's).
+
+    Returns:
+        ``(config, changed)``, ``changed`` mapping each changed key to ``[old, new]``.
+
+    Raises:
+        RunError: no saved config, or an override of another key that differs from the
+            saved value (each such key named, with both values).
+    """
+    path = out / "config.yaml"
+    if not path.is_file():
+        raise RunError(f"resume=true but {out} holds no run (no config.yaml): nothing to "
+                       "resume; start the run with its own overrides instead")  # fmt: skip
+    try:
+        saved = OmegaConf.create(path.read_text())
+    except Exception as err:  # a corrupt file, reported as such
+        raise RunError(f"cannot resume: {path} is unreadable ({err})") from err
+    changed, refused = {}, []
+    for ov in command_overrides() if overrides is None else overrides:
+        key = ov.split("=", 1)[0].lstrip("+~")
+        if key == "resume" or key.startswith("hydra"):
+            continue
+        new = _plain(OmegaConf.select(current, key, default=None))
+        old = _plain(OmegaConf.select(saved, key, default=None))
+        if new == old:
+            continue
+        if key in resumable:
+            changed[key] = [old, new]
+        else:
+            refused.append(f"{key} ({old!r} in the run, {new!r} given)")
+    if refused:
+        raise RunError(
+            f"resume=true continues the run in {out} with its own config; these overrides "
+            f"differ from it: {'; '.join(refused)}. Only {', '.join(resumable) or 'no keys'} "
+            "may change on resume; start a new run (another hydra.run.dir) to change the others"
+        )
+    for key, (_, new) in changed.items():
+        OmegaConf.update(saved, key, new, merge=False)
+    return saved, changed
+
+
+def record_invocation(out: Path, **fields) -> None:
+    """Append one line to ``invocations.jsonl``: when, the command, and ``fields``."""
+    line = {"time": datetime.datetime.now().isoformat(timespec="seconds"),
+            "argv": sys.argv, **fields}  # fmt: skip
+    with open(out / "invocations.jsonl", "a") as f:
+        f.write(json.dumps(line) + "\n")
+
+
+def strict_json(value):
+    """``value`` with every non-finite float replaced by ``None`` (JSON has no NaN)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: strict_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict_json(v) for v in value]
+    return value
+
+
+def dumps(value, **kw) -> str:
+    """Strict JSON (``null`` for NaN and inf)."""
+    return json.dumps(strict_json(value), allow_nan=False, **kw)
+
+
 def finish(out: Path, result: dict, name: str = "summary.json") -> None:
-    """Write ``result`` to ``out/name`` and print it as the last stdout line."""
-    (out / name).write_text(json.dumps(result, indent=2))
-    print(json.dumps(result))
+    """Write ``result`` to ``out/name`` (strict JSON) and print it as the last stdout line."""
+    write_atomic(out / name, dumps(result, indent=2))
+    print(dumps(result))
+
+
+_FAULT_HITS: dict[str, int] = {}
+
+
+def fault_point(name: str) -> None:
+    """Fault injection for the resume checks (``benchmarks/fault_injection.py``): with
+    ``CPGRL_FAULT=<name>:<n>`` in the environment, the n-th time this process reaches
+    the point ``name`` it kills itself with SIGKILL, as a power cut would. Without the
+    variable it does nothing."""
+    spec = os.environ.get("CPGRL_FAULT")
+    if not spec:
+        return
+    point, _, count = spec.partition(":")
+    if point != name:
+        return
+    _FAULT_HITS[name] = _FAULT_HITS.get(name, 0) + 1
+    if _FAULT_HITS[name] == int(count or 1):
+        os.kill(os.getpid(), signal.SIGKILL)

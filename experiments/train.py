@@ -5,73 +5,125 @@
     python experiments/train.py -m seed=0,1,2,3,4     # a Hydra multirun over seeds
     python experiments/train.py resume=true hydra.run.dir=outputs/train/<run>
 
-Run folder (Hydra's): config.yaml (resolved), episodes.csv (one row per episode),
-logs/ (torchrl CSVLogger scalars), checkpoint.pt (every algo.checkpoint_every
-episodes: actor, critic with its EM statistics, optimiser, RNG states, episode counter,
-history), learning_curves.png, learned/ (walk.py's pictures and video of the final
-gains), first_walk/ (the same for the gains of the first passed walk test, if any),
-summary.json. The last stdout line is the summary JSON.
+Run folder (Hydra's): config.yaml (resolved), invocations.jsonl (each start and resume,
+with any changed key), episodes.csv (one row per episode), logs/ (torchrl CSVLogger
+scalars), checkpoint.pt (every algo.checkpoint_every episodes: actor, critic with its EM
+statistics, optimiser, RNG states, episode counter, history; the one before it is kept
+as checkpoint.prev.pt), learning_curves.png, learned/ (walk.py's pictures and video of
+the final gains), first_walk/ (the same for the gains of the first passed walk test, if
+any), summary.json. The last stdout line is the summary JSON.
+
+A fresh run refuses a folder that holds a run already. ``resume=true`` continues the
+run exactly as if it had not been interrupted, with the run's own saved config: only
+``algo.episodes`` (to extend or shorten the budget) may be changed on the command line.
 """
 
 from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 import logging
-import os
 import sys
 import time
 from pathlib import Path
 
 import hydra
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from runfolder import finish, run_folder, save_config  # noqa: E402
+from runfolder import (  # noqa: E402
+    RunError,
+    check_fresh,
+    fault_point,
+    finish,
+    record_invocation,
+    resumed_config,
+    run_config,
+    run_folder,
+    save_config,
+    to_yaml,
+    write_atomic,
+)
 from walk import run_walk  # noqa: E402
 
+from cpgrl import checkpoint  # noqa: E402
 from cpgrl.algos.cpg_actor_critic import build, train  # noqa: E402
-from cpgrl.config import TrainRunConfig, WalkRunConfig, to_dataclass  # noqa: E402
+from cpgrl.config import TrainRunConfig, WalkRunConfig  # noqa: E402
 from cpgrl.cpg.feedback import ActorConfig, FeedbackActor  # noqa: E402
 from cpgrl.evaluate import evaluate_walk, rollout_controller, trajectory_metrics  # noqa: E402
 from cpgrl.viz.curves import learning_curves, read_episodes  # noqa: E402
 
 log = logging.getLogger("train")
 
-COLUMNS = ["episode", "return", "distance_m", "episode_length_s", "fell", "td_error", "units",
+# keys that may differ from the run's own config on resume (the budget)
+RESUMABLE = ("algo.episodes",)
+METHOD = "cpg_actor_critic"
+
+COLUMNS = ["episode", "return", "distance_m", "episode_length_s", "fell", "blew_up", "td_error", "units",
            "produced", "deleted", "q_mean", "dq_du_norm", "noise_sigma",
            *[f"a{i}" for i in range(1, 9)],
            "eval_walks", "eval_distance_m", "eval_speed_mps", "eval_time_s", "wall_s"]  # fmt: skip
 
 
 def write_episodes(path: Path, rows: list[dict]) -> None:
-    """Rewrite episodes.csv from the history (used at start and on resume)."""
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
-        w.writeheader()
-        w.writerows(rows)
+    """Rewrite episodes.csv from the history, atomically (at start and on resume)."""
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=COLUMNS, extrasaction="ignore")
+    w.writeheader()
+    w.writerows(rows)
+    write_atomic(path, buf.getvalue())
 
 
 def truncate_scalar_logs(folder: Path, next_step: int) -> None:
     """Drop rows at or after ``next_step`` from torchrl's CSV scalars (an interrupted
-    run may have logged episodes past its last checkpoint)."""
+    run may have logged episodes past its last checkpoint); each file atomically."""
     for f in folder.rglob("*.csv"):
         keep = [
             line
             for line in f.read_text().splitlines()
             if line and int(float(line.split(",")[0])) < next_step
         ]
-        f.write_text("".join(x + "\n" for x in keep))
+        write_atomic(f, "".join(x + "\n" for x in keep))
 
 
 def save_checkpoint(path: Path, state, cfg_yaml: str) -> None:
     """Atomic write: a killed run leaves the previous checkpoint intact."""
-    tmp = path.with_suffix(".tmp")
-    torch.save({"state": state.state_dict(), "config": cfg_yaml}, tmp)
-    os.replace(tmp, path)
+    checkpoint.save(path, METHOD, cfg_yaml, state.state_dict(),
+                    before_replace=lambda: fault_point("checkpoint_write"))  # fmt: skip
+
+
+def start(out: Path, dcfg: DictConfig) -> tuple[TrainRunConfig, DictConfig, dict | None, dict]:
+    """The run's config, its checkpoint (None for a fresh start or a run killed before
+    its first checkpoint) and the keys changed on resume."""
+    if not dcfg.resume:
+        check_fresh(out)
+        return run_config(dcfg), dcfg, None, {}
+    run_dcfg, changed = resumed_config(out, dcfg, RESUMABLE)
+    cfg = run_config(run_dcfg, TrainRunConfig)
+    try:
+        saved = checkpoint.load_latest(out / "checkpoint.pt", METHOD)
+    except checkpoint.CheckpointError as err:
+        raise RunError(str(err)) from None
+    if saved is not None:  # the checkpoint was made under config.yaml's config
+        ck_cfg = OmegaConf.create(saved["config"])
+        for key in RESUMABLE:
+            OmegaConf.update(ck_cfg, key, OmegaConf.select(run_dcfg, key), merge=False)
+        if to_yaml(ck_cfg) != to_yaml(run_dcfg):
+            raise RunError(f"{out / 'config.yaml'} no longer matches the config its checkpoint "
+                           "was made with (edited by hand?); restore it to resume")  # fmt: skip
+    return cfg, run_dcfg, saved, changed
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="train")
+def main(dcfg: DictConfig) -> None:
+    try:
+        run(dcfg)
+    except RunError as err:
+        raise SystemExit(f"train.py: {err}") from None
 
 
 def final_evaluation(cfg: TrainRunConfig, actor: FeedbackActor) -> dict:
@@ -95,29 +147,31 @@ def final_evaluation(cfg: TrainRunConfig, actor: FeedbackActor) -> dict:
     }
 
 
-@hydra.main(version_base="1.3", config_path="../conf", config_name="train")
-def main(dcfg: DictConfig) -> None:
+def run(dcfg: DictConfig) -> None:
     t_start = time.perf_counter()
-    cfg: TrainRunConfig = to_dataclass(dcfg)  # validates every value before any work
-    torch.set_num_threads(cfg.torch_threads)
     out = run_folder()
     ckpt = out / "checkpoint.pt"
+    cfg, run_dcfg, saved, changed = start(out, dcfg)
+    torch.set_num_threads(cfg.torch_threads)
 
-    # --- build env, actor, critic, optimiser
+    # --- build env, actor, critic, optimiser (and restore the checkpoint's state)
     state = build(cfg.env, cfg.cpg, cfg.actor, cfg.critic, cfg.algo, cfg.seed)
-    if cfg.resume:
-        if not ckpt.is_file():
-            raise FileNotFoundError(f"resume=true but there is no checkpoint at {ckpt}")
-        saved = torch.load(ckpt, weights_only=False)
+    if saved is not None:
         state.load_state_dict(saved["state"])
         log.info("resumed %s at episode %d", out, state.episode)
-    cfg_yaml = save_config(out, dcfg)  # after the resume check: a failed resume writes nothing
+    if state.episode > cfg.algo.episodes:
+        raise RunError(f"algo.episodes={cfg.algo.episodes} is below the {state.episode} "
+                       "episodes this run has done already")  # fmt: skip
+    # written only after every check: a refused start changes nothing in the folder
+    cfg_yaml = save_config(out, run_dcfg) if (changed or not dcfg.resume) else to_yaml(run_dcfg)
+    record_invocation(out, resume=bool(dcfg.resume), from_episode=state.episode,
+                      changed=changed)  # fmt: skip
     write_episodes(out / "episodes.csv", state.history)
     logger = None
     if cfg.logger.backend == "csv":
         from torchrl.record.loggers.csv import CSVLogger
 
-        if cfg.resume:
+        if dcfg.resume:
             truncate_scalar_logs(out / "logs", state.episode)
         logger = CSVLogger(exp_name="logs", log_dir=str(out))
 
@@ -129,6 +183,7 @@ def main(dcfg: DictConfig) -> None:
     def progress(m: dict) -> None:
         writer.writerow(m)
         episodes_file.flush()
+        fault_point("episode")
         gains = " ".join(f"{m[f'a{i}']:+.2f}" for i in range(1, 9))
         bar.set_postfix_str(
             f"R={m['return']:.2f} d={m['distance_m']:.2f}m T={m['episode_length_s']:.2f}s a=[{gains}]"
@@ -141,6 +196,7 @@ def main(dcfg: DictConfig) -> None:
     episodes_file.close()
 
     # --- evaluate and save
+    fault_point("final_eval")
     learning_curves(
         read_episodes(out / "episodes.csv"), out / "learning_curves.png", result["episodes_to_walk"]
     )
@@ -157,7 +213,7 @@ def main(dcfg: DictConfig) -> None:
         )
         first = run_walk(first_cfg, out / "first_walk")
     summary = {
-        "method": "cpg_actor_critic",
+        "method": METHOD,
         "walked": result["walked"],
         "episodes_to_walk": result["episodes_to_walk"],
         "episodes": result["episodes"],

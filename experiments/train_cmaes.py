@@ -22,11 +22,11 @@ from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from runfolder import finish, run_folder, save_config  # noqa: E402
+from runfolder import RunError, check_fresh, finish, run_config, run_folder, save_config  # noqa: E402
 from walk import run_walk  # noqa: E402
 
 from cpgrl.baselines.cmaes import run_cmaes  # noqa: E402
-from cpgrl.config import CMAESRunConfig, WalkRunConfig, to_dataclass  # noqa: E402
+from cpgrl.config import CMAESRunConfig, WalkRunConfig  # noqa: E402
 from cpgrl.cpg.feedback import ActorConfig  # noqa: E402
 
 COLUMNS = ["episode", "return", "distance_m", "episode_length_s", *[f"a{i}" for i in range(1, 9)],
@@ -35,10 +35,18 @@ COLUMNS = ["episode", "return", "distance_m", "episode_length_s", *[f"a{i}" for 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="cmaes")
 def main(dcfg: DictConfig) -> None:
+    try:
+        run(dcfg)
+    except RunError as err:
+        raise SystemExit(f"train_cmaes.py: {err}") from None
+
+
+def run(dcfg: DictConfig) -> None:
     t0 = time.perf_counter()
-    cfg: CMAESRunConfig = to_dataclass(dcfg)
+    cfg: CMAESRunConfig = run_config(dcfg)
     torch.set_num_threads(cfg.torch_threads)
     out = run_folder()
+    check_fresh(out)
     save_config(out, dcfg)
     bar = tqdm(total=cfg.cmaes.episodes, desc="episodes", dynamic_ncols=True)
 

@@ -23,10 +23,10 @@ from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from runfolder import finish, run_folder, save_config  # noqa: E402
+from runfolder import RunError, check_fresh, finish, run_config, run_folder, save_config  # noqa: E402
 
 from cpgrl.baselines.ppo import run_ppo  # noqa: E402
-from cpgrl.config import PPORunConfig, to_dataclass  # noqa: E402
+from cpgrl.config import PPORunConfig  # noqa: E402
 
 COLUMNS = ["batch", "episodes", "frames", "mean_episode_length_s", "reward_per_step", "eval_walks",
            "eval_distance_m", "eval_time_s", "wall_s"]  # fmt: skip
@@ -34,10 +34,18 @@ COLUMNS = ["batch", "episodes", "frames", "mean_episode_length_s", "reward_per_s
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="ppo")
 def main(dcfg: DictConfig) -> None:
+    try:
+        run(dcfg)
+    except RunError as err:
+        raise SystemExit(f"train_ppo.py: {err}") from None
+
+
+def run(dcfg: DictConfig) -> None:
     t0 = time.perf_counter()
-    cfg: PPORunConfig = to_dataclass(dcfg)
+    cfg: PPORunConfig = run_config(dcfg)
     torch.set_num_threads(cfg.torch_threads)
     out = run_folder()
+    check_fresh(out)
     save_config(out, dcfg)
     bar = tqdm(total=cfg.ppo.episodes, desc="episodes", dynamic_ncols=True)
     f = open(out / "episodes.csv", "w", newline="")

@@ -12,7 +12,6 @@ stride_length_m, duty_factor, hip_height_min/max_m, walks, ...).
 
 from __future__ import annotations
 
-import json
 import logging
 import sys
 from pathlib import Path
@@ -23,7 +22,7 @@ from omegaconf import DictConfig
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from runfolder import run_folder, save_config  # noqa: E402
+from runfolder import dumps, run_folder, save_config, write_atomic  # noqa: E402
 
 from cpgrl.config import WalkRunConfig, to_dataclass  # noqa: E402
 from cpgrl.cpg.feedback import FeedbackActor  # noqa: E402
@@ -45,7 +44,7 @@ def run_walk(cfg: WalkRunConfig, out: Path) -> dict:
     metrics["control_interval_s"] = cfg.env.control_dt
     # --- save
     np.savez_compressed(out / "trajectory.npz", **traj)
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    write_atomic(out / "metrics.json", dumps(metrics, indent=2))
     stick_figure(traj, out / "gait.png", title=f"gains {metrics['gains']}, u0 = {cfg.cpg.u0}")
     time_series(traj, out / "timeseries.png")
     if cfg.video.enabled:
@@ -65,7 +64,7 @@ def main(dcfg: DictConfig) -> None:
     save_config(out, dcfg)
     metrics = run_walk(cfg, out)
     log.info("run folder: %s", out)
-    print(json.dumps(metrics))
+    print(dumps(metrics))
 
 
 if __name__ == "__main__":

@@ -92,7 +92,7 @@ def test_noise_mirrors_flexor_and_extensor():
 def test_critic_td_error_falls_with_a_fixed_actor():
     """Taga's gains, the actor held fixed: the critic's TD error falls as it learns
     (measured: 0.09 in the first episodes, 0.035 after 25)."""
-    algo = AlgoConfig(episodes=0, noise_sigma=0.3, gamma=0.9)
+    algo = AlgoConfig(episodes=1, noise_sigma=0.3, gamma=0.9)
     critic_cfg = CriticConfig(features=REDUCED_DELTA)
     state = build(
         VirtualEnvConfig(episode_s=2.0),
@@ -207,3 +207,18 @@ def test_rollout_batch_must_divide_episodes_per_update():
     with pytest.raises(ValueError, match="rollout_batch"):
         AlgoConfig(rollout_batch=4, episodes_per_update=6)
     AlgoConfig(rollout_batch=4, episodes_per_update=8)
+
+
+def test_the_episode_log_keeps_falls_and_blowups_apart():
+    """A fall (the hip below fall_height) and a simulator blow-up are different endings;
+    the learner's per-episode row says which."""
+    algo = AlgoConfig(episodes=1, eval_every=10**6, eval_min_gap=10**6)
+    falls = build(VirtualEnvConfig(episode_s=2.0), CPGConfig(), ActorConfig(preset="zero"),
+                  CriticConfig(), algo, 0)  # fmt: skip
+    (m,) = train(falls, algo, CPGConfig())["history"]
+    assert m["fell"] and not m["blew_up"]
+    # a velocity limit of 1 cm/s is passed within the first steps of the fall: a blow-up
+    blows = build(VirtualEnvConfig(episode_s=2.0, blowup_velocity=0.01), CPGConfig(),
+                  ActorConfig(preset="zero"), CriticConfig(), algo, 0)  # fmt: skip
+    (m,) = train(blows, algo, CPGConfig())["history"]
+    assert m["blew_up"] and not m["fell"] and m["episode_length_s"] < 0.1

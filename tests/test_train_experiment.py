@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["algo.episodes=4", "algo.eval_every=2", "algo.checkpoint_every=2", "env.episode_s=0.5",
         "critic=ngnet_reduced", "video.enabled=false", "final_eval.duration_s=1",
@@ -30,6 +32,13 @@ def test_train_writes_run_folder_and_resumes(tmp_path):
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert summary["episodes"] == 4 and len(summary["final_gains"]) == 8
     assert json.loads((tmp_path / "summary.json").read_text()) == summary
+
+    def no_nan(token):
+        raise AssertionError(f"summary.json holds {token}: not JSON")
+
+    json.loads((tmp_path / "summary.json").read_text(), parse_constant=no_nan)
+    json.loads((tmp_path / "learned" / "metrics.json").read_text(), parse_constant=no_nan)
+    assert summary["stride_period_s"] is None  # the tiny run's gait has no strides: null
     for name in (
         "config.yaml",
         "episodes.csv",
@@ -70,10 +79,125 @@ def test_joblib_parallel_sweep(tmp_path):
 
 def test_missing_checkpoint_and_unknown_key_fail_clearly(tmp_path):
     proc = train([*TINY, "resume=true", f"hydra.run.dir={tmp_path / 'nothing'}"])
-    assert proc.returncode != 0 and "no checkpoint at" in proc.stderr
+    assert proc.returncode != 0 and "holds no run (no config.yaml)" in proc.stderr
     proc = train([*TINY, "algo.episodez=3", f"hydra.run.dir={tmp_path / 'x'}"])
     assert proc.returncode != 0 and "episodez" in proc.stderr
     assert not (tmp_path / "x" / "episodes.csv").exists()
+
+
+def without_wall(rows_):
+    return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows_]
+
+
+def snapshot(folder: Path) -> dict:
+    return {p.relative_to(folder): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+
+
+def test_resume_continues_the_run_with_its_own_config(tmp_path):
+    """The README's resume command on a run started as seed=5 algo.episodes=3 continues
+    with seed 5 (not the default 0); algo.episodes may be raised and is recorded; the
+    log equals an uninterrupted run of the longer budget."""
+    base = [a for a in TINY if not a.startswith("algo.episodes")]
+    run, ref = tmp_path / "run", tmp_path / "ref"
+    assert train([*base, "seed=5", "algo.episodes=3", f"hydra.run.dir={run}"]).returncode == 0
+    proc = train(["resume=true", "algo.episodes=5", f"hydra.run.dir={run}"])
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert summary["seed"] == 5 and summary["episodes"] == 5
+    assert train([*base, "seed=5", "algo.episodes=5", f"hydra.run.dir={ref}"]).returncode == 0
+    assert without_wall(rows(run / "episodes.csv")) == without_wall(rows(ref / "episodes.csv"))
+    config = (run / "config.yaml").read_text()
+    assert "episodes: 5" in config and "seed: 5" in config
+    last = json.loads((run / "invocations.jsonl").read_text().splitlines()[-1])
+    assert last["resume"] and last["from_episode"] == 3
+    assert last["changed"] == {"algo.episodes": [3, 5]}
+    assert (run / "logs" / "scalars" / "return.csv").read_text().count("\n") == 5
+
+
+def test_resume_refuses_changed_keys_and_changes_nothing(tmp_path):
+    assert train([*TINY, "algo.episodes=2", f"hydra.run.dir={tmp_path}"]).returncode == 0
+    before = snapshot(tmp_path)
+    proc = train(["resume=true", "algo.actor_lr=0.5", "algo.optimizer=sgd",
+                  "critic.ngnet.max_units=7", f"hydra.run.dir={tmp_path}"])  # fmt: skip
+    assert proc.returncode != 0
+    msg = proc.stderr.strip().splitlines()[-1]
+    assert "algo.actor_lr (0.01 in the run, 0.5 given)" in msg
+    assert "algo.optimizer ('adam' in the run, 'sgd' given)" in msg
+    assert "critic.ngnet.max_units (100 in the run, 7 given)" in msg
+    assert "Traceback" not in proc.stderr
+    assert snapshot(tmp_path) == before  # config.yaml, logs, checkpoint: untouched
+
+
+def test_a_fresh_run_refuses_a_folder_that_holds_a_run(tmp_path):
+    assert train([*TINY, "algo.episodes=2", f"hydra.run.dir={tmp_path}"]).returncode == 0
+    before = snapshot(tmp_path)
+    proc = train([*TINY, "algo.episodes=2", f"hydra.run.dir={tmp_path}"])
+    assert proc.returncode != 0 and "already holds a run" in proc.stderr
+    assert "resume=true" in proc.stderr
+    assert snapshot(tmp_path) == before
+
+
+def test_a_kill_before_the_first_checkpoint_resumes_from_the_start(tmp_path):
+    """SIGKILL after the third episode of a run that checkpoints every 50 (so before
+    any checkpoint), then the README's resume command: every episode once, the same
+    log as an uninterrupted run, and torchrl's scalar logs not appended twice."""
+    import os
+
+    args = [*TINY, "algo.episodes=5", "algo.checkpoint_every=50"]
+    env = {**os.environ, "CPGRL_FAULT": "episode:3"}
+    proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "train.py"), *args,
+                           f"hydra.run.dir={tmp_path / 'run'}"], capture_output=True, text=True,
+                          timeout=300, cwd=ROOT, env=env)  # fmt: skip
+    assert proc.returncode == -9  # killed
+    assert not (tmp_path / "run" / "checkpoint.pt").exists()
+    assert len(rows(tmp_path / "run" / "episodes.csv")) == 3
+    proc = train(["resume=true", f"hydra.run.dir={tmp_path / 'run'}"])
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert train([*args, f"hydra.run.dir={tmp_path / 'ref'}"]).returncode == 0
+    got = rows(tmp_path / "run" / "episodes.csv")
+    assert [int(r["episode"]) for r in got] == list(range(5))
+    assert without_wall(got) == without_wall(rows(tmp_path / "ref" / "episodes.csv"))
+    steps = [line.split(",")[0] for line in
+             (tmp_path / "run" / "logs" / "scalars" / "return.csv").read_text().split()]  # fmt: skip
+    assert steps == ["0", "1", "2", "3", "4"]
+
+
+def test_a_corrupt_checkpoint_falls_back_to_the_previous_one(tmp_path):
+    """A damaged checkpoint.pt: the resume takes checkpoint.prev.pt (a warning says so)
+    and still ends as the uninterrupted run; with both damaged, one line says which file
+    and what to do."""
+    args = [*TINY, "algo.episodes=4", "algo.checkpoint_every=1"]
+    run = tmp_path / "run"
+    assert train([*args, "algo.episodes=3", f"hydra.run.dir={run}"]).returncode == 0
+    ck = run / "checkpoint.pt"
+    ck.write_bytes(ck.read_bytes()[: ck.stat().st_size // 2])  # truncated
+    proc = train(["resume=true", "algo.episodes=4", f"hydra.run.dir={run}"])
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "earlier checkpoint checkpoint.prev.pt" in proc.stdout + proc.stderr
+    assert train([*args, f"hydra.run.dir={tmp_path / 'ref'}"]).returncode == 0
+    assert without_wall(rows(run / "episodes.csv")) == without_wall(
+        rows(tmp_path / "ref" / "episodes.csv")
+    )
+    for name in ("checkpoint.pt", "checkpoint.prev.pt"):
+        (run / name).write_bytes(b"not a checkpoint")
+    proc = train(["resume=true", f"hydra.run.dir={run}"])
+    assert proc.returncode != 0
+    last = proc.stderr.strip().splitlines()[-1]
+    assert "checkpoint.pt is unreadable" in last and "start the run again" in last
+    assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("override,key", [
+    ("algo.checkpoint_every=0", "algo.checkpoint_every"), ("algo.eval_every=0", "algo.eval_every"),
+    ("algo.episodes=0", "algo.episodes"), ("algo.nstep=0", "algo.nstep"),
+    ("env.push_duration_s=0", "env.push_duration_s"), ("env.init_noise=-0.1", "env.init_noise"),
+    ("+algo.bogus=3", "algo.bogus"), ("video.format=avi", "video.format"),
+    ("cpg.tau_distal=1e-5", "cpg.tau_distal"),
+])  # fmt: skip
+def test_bad_values_are_refused_before_any_work(tmp_path, override, key):
+    proc = train([*TINY, override, f"hydra.run.dir={tmp_path}"])
+    assert proc.returncode != 0 and key in proc.stderr.strip().splitlines()[-1]
+    assert not any((tmp_path / n).exists() for n in ("config.yaml", "episodes.csv", "logs"))
 
 
 def test_from_taga_gains_the_first_walk_test_passes(tmp_path):

@@ -25,7 +25,7 @@ FEATURES = ["hip_z", "hip_vel", "theta", "dtheta", "contact", "action_delta_flex
 
 
 def test_runs_under_torchrl_trainer():
-    algo = AlgoConfig(episodes=0, optimizer="adam", actor_lr=0.05, noise_sigma=0.5)
+    algo = AlgoConfig(episodes=1, optimizer="adam", actor_lr=0.05, noise_sigma=0.5)
     state = build(VirtualEnvConfig(episode_s=0.6), CPGConfig(), ActorConfig(seed=2),
                   CriticConfig(features=FEATURES), algo, seed=2)  # fmt: skip
     env, actor, critic = state.env, state.actor, state.critic

@@ -34,6 +34,7 @@ from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
 from cpgrl.evaluate import evaluate_walk
 from cpgrl.gait import WalkCriterion
 from cpgrl.ngnet.critic import CriticConfig, QCritic
+from cpgrl.validation import check_choice, check_float, check_int
 
 log = logging.getLogger(__name__)
 
@@ -87,24 +88,28 @@ class AlgoConfig:
     checkpoint_every: int = 50
 
     def __post_init__(self):
-        if self.optimizer not in ("sgd", "adam"):
-            raise ValueError(f"algo.optimizer must be 'sgd' or 'adam', got {self.optimizer!r}")
-        if self.grad_normalize not in ("mean", "sum"):
+        check_int("algo.episodes", self.episodes, 1)
+        check_float("algo.gamma", self.gamma, 0.0, 1.0, lo_open=True)
+        check_int("algo.nstep", self.nstep, 1)
+        check_float("algo.noise_sigma", self.noise_sigma, 0.0)
+        check_float("algo.noise_decay", self.noise_decay, 0.0, 1.0, lo_open=True)
+        check_float("algo.noise_min", self.noise_min, 0.0)
+        check_float("algo.actor_lr", self.actor_lr, 0.0, lo_open=True)
+        check_choice("algo.optimizer", self.optimizer, ("sgd", "adam"))
+        check_choice("algo.grad_normalize", self.grad_normalize, ("mean", "sum"))
+        check_choice("algo.grad_at", self.grad_at, ("executed", "policy"))
+        check_int("algo.critic_warmup", self.critic_warmup, 0)
+        check_int("algo.episodes_per_update", self.episodes_per_update, 1)
+        check_int("algo.rollout_batch", self.rollout_batch, 1)
+        check_int("algo.eval_every", self.eval_every, 1)
+        check_int("algo.eval_min_gap", self.eval_min_gap, 0)
+        check_int("algo.checkpoint_every", self.checkpoint_every, 1)
+        if self.episodes_per_update % self.rollout_batch:
             raise ValueError(
-                f"algo.grad_normalize must be 'mean' or 'sum', got {self.grad_normalize!r}"
-            )
-        if self.grad_at not in ("executed", "policy"):
-            raise ValueError(f"algo.grad_at must be 'executed' or 'policy', got {self.grad_at!r}")
-        if self.episodes < 0:
-            raise ValueError("algo.episodes must be >= 0")
-        if self.episodes_per_update < 1:
-            raise ValueError("algo.episodes_per_update must be >= 1")
-        if self.rollout_batch < 1 or self.episodes_per_update % self.rollout_batch:
-            raise ValueError(
-                f"algo.rollout_batch ({self.rollout_batch}) must be >= 1 and divide "
+                f"algo.rollout_batch ({self.rollout_batch}) must divide "
                 f"algo.episodes_per_update ({self.episodes_per_update}): the actor is "
                 "updated only between batches; set algo.episodes_per_update="
-                f"{max(self.rollout_batch, 1)} for one update per batch"
+                f"{self.rollout_batch} for one update per batch"
             )
 
 
@@ -415,7 +420,8 @@ def _learn(state: TrainState, algo: AlgoConfig, loss_fn: CPGActorLoss, policy, t
         "return": float(td["next", "reward"].sum()),
         "distance_m": float(hip_x[-1] - td["hip_pos"][0, 0]),
         "episode_length_s": length,
-        "fell": bool(last["terminated"]),
+        "fell": bool(last["fall"]),
+        "blew_up": bool(last["nonfinite"]),
         **cstats,
         **lstats,
         "noise_sigma": state.noise.sigma,
