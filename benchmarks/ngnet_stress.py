@@ -21,8 +21,8 @@ import time
 
 import torch
 
+from cpgrl.algos.critics import CriticConfig
 from cpgrl.ngnet import NGnet, NGnetConfig
-from cpgrl.ngnet.critic import CriticConfig
 
 D64 = torch.float64
 

@@ -16,13 +16,13 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
 from cpgrl.algos.cpg_actor_critic import AlgoConfig
+from cpgrl.algos.critics import CriticConfig
 from cpgrl.baselines.cmaes import CMAESConfig
 from cpgrl.baselines.ppo import PPOConfig
 from cpgrl.cpg.feedback import ActorConfig
 from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs.virtual import VirtualEnvConfig
 from cpgrl.gait import WalkCriterion
-from cpgrl.ngnet.critic import CriticConfig
 from cpgrl.validation import check_choice, check_float, check_int
 
 

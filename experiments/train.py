@@ -54,6 +54,7 @@ from cpgrl import checkpoint  # noqa: E402
 from cpgrl.algos.cpg_actor_critic import build, train  # noqa: E402
 from cpgrl.config import TrainRunConfig, WalkRunConfig  # noqa: E402
 from cpgrl.cpg.feedback import ActorConfig, FeedbackActor  # noqa: E402
+from cpgrl.envs.perturbations import push  # noqa: E402
 from cpgrl.evaluate import evaluate_walk, rollout_controller, trajectory_metrics  # noqa: E402
 from cpgrl.viz.curves import learning_curves, read_episodes  # noqa: E402
 
@@ -134,9 +135,8 @@ def final_evaluation(cfg: TrainRunConfig, actor: FeedbackActor) -> dict:
     )
     pushes = {}
     for impulse in cfg.final_eval.push_impulses_ns:
-        pushed = dataclasses.replace(
-            env, push_time_s=cfg.final_eval.push_time_s, push_impulse_ns=impulse
-        )
+        kick = push(impulse, cfg.final_eval.push_time_s)
+        pushed = dataclasses.replace(env, perturbations=[*env.perturbations, kick])
         m = evaluate_walk(pushed, cfg.cpg, actor, cfg.criterion)
         pushes[f"{impulse:+g}Ns"] = {"survived": not m["fell"], "time_s": m["time_survived_s"]}
     return {
@@ -190,7 +190,7 @@ def run(dcfg: DictConfig) -> None:
         )
         bar.update(1)
 
-    result = train(state, cfg.algo, cfg.cpg, cfg.criterion, logger=logger, progress=progress,
+    result = train(state, cfg.algo, cfg.criterion, logger=logger, progress=progress,
                    checkpoint=lambda s: save_checkpoint(ckpt, s, cfg_yaml))  # fmt: skip
     bar.close()
     episodes_file.close()

@@ -12,7 +12,11 @@ from torchrl.collectors import Collector
 from torchrl.envs import RewardSum, StepCounter, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
+from cpgrl.envs import body
 from cpgrl.envs.biped_env import BipedEnvConfig, PhysicsConfig, TagaBipedEnv
+from cpgrl.envs.perturbations import Perturbation, push
+from cpgrl.envs.physics import PhysicsBase
+from cpgrl.envs.terrain import Terrain
 
 
 def make(batch=(), seed=0, **kw):
@@ -170,11 +174,11 @@ def test_push_changes_momentum_by_its_impulse():
     # the body's horizontal momentum; the window [0.05, 0.15) s lies across RL steps.
     # (The generalized-coordinate integrator conserves momentum to about 1e-3 here; one
     # physics step more or less of the push would be 1e-2.)
-    cfg = BipedEnvConfig(push_time_s=0.05, push_impulse_ns=20.0, push_duration_s=0.1,
+    cfg = BipedEnvConfig(perturbations=[push(20.0, time_s=0.05, duration_s=0.1)],
                          episode_s=1.0, fall_height=-10.0)  # fmt: skip
     env = TagaBipedEnv(cfg)
     env.reset()
-    phys = env.physics[0]
+    phys = env.physics.clients[0]
     phys.reset(q=(0.0, 3.0, -0.1, 0.1, -0.1, 0.1))  # feet 1.9 m above the ground
     before = _horizontal_momentum(phys)
     td = TensorDict({"action": torch.zeros(6)}, [])
@@ -187,3 +191,98 @@ def test_push_changes_momentum_by_its_impulse():
     assert abs(change[10]) < 1e-9  # before the window
     assert change[30] == pytest.approx(20.0, rel=3e-3)  # the window has passed
     assert change[40] == pytest.approx(change[30], abs=0.02)  # nothing after (a step: 0.2)
+
+
+class StubPhysics(PhysicsBase):
+    """The physics seam with scripted values: each advance moves to the next row of
+    ``states`` (hip z, hip dx, foot z right, foot z left) and reports ``valid``."""
+
+    def __init__(self, n, states, valid):
+        self.n, self.dt, self.terrain = n, 1e-3, Terrain()
+        self.measurements = np.zeros((n, 22))
+        self.applied = np.zeros((n, 6))
+        self.time = np.zeros(n)
+        self.states, self.valid, self.k = states, valid, 0
+
+    def _show(self, row):
+        hip_z, dx, fr, fl = row
+        self.measurements[:, body.M["hip_z"]] = hip_z
+        self.measurements[:, body.M["d_hip_x"]] = dx
+        self.measurements[:, body.M["foot_z_r"]] = fr
+        self.measurements[:, body.M["foot_z_l"]] = fl
+
+    def set_blowup_limits(self, v, z):
+        pass
+
+    def reset(self, idx, q, dq):
+        self.k = 0
+        self._show((1.09, 0.0, 0.0035, 0.0165))
+        return np.ones(len(idx), dtype=bool)
+
+    def advance(self, torques, active, push=None):
+        assert torques.shape == (5, self.n, 6)  # one interval of n_substeps steps
+        self._show(self.states[self.k])
+        valid = np.full(self.n, self.valid[self.k])
+        self.k += 1
+        self.time += len(torques) * self.dt
+        return valid
+
+    def set_hip_mass(self, idx, mass):
+        pass
+
+    def render(self, i=0, **kw):
+        return np.zeros((2, 2, 3), dtype=np.uint8)
+
+    def close(self):
+        pass
+
+
+def test_the_env_on_a_stub_physics_computes_reward_and_ending_by_hand():
+    """Reward and termination from the seam's named accessors: r = 0.5 (h_hip - 0.8 -
+    min(h_foot)) + 0.02 clip(dx, -1, 1); a fall is the hip below 0.7 m; a step the
+    backend reports invalid is a blow-up with zero reward."""
+    states = [(1.0, 0.5, 0.02, -0.01), (0.9, 2.0, 0.05, 0.1), (0.65, -3.0, 0.0, 0.2)]
+    env = TagaBipedEnv(BipedEnvConfig(episode_s=1.0), physics=StubPhysics(1, states,
+                                                                         [True] * 3))  # fmt: skip
+    td = env.reset()
+    td["action"] = torch.zeros(6)
+    want = [0.5 * (1.0 - 0.8 + 0.01) + 0.02 * 0.5, 0.5 * (0.9 - 0.8 - 0.05) + 0.02 * 1.0,
+            0.5 * (0.65 - 0.8 - 0.0) + 0.02 * -1.0]  # fmt: skip
+    for k in range(3):
+        out = env.step(td)["next"]
+        assert float(out["reward"]) == pytest.approx(want[k], abs=1e-6)
+        assert float(out["reward_height"] + out["reward_speed"]) == pytest.approx(want[k], abs=1e-6)
+        assert bool(out["fall"]) == bool(out["terminated"]) == (k == 2)
+        assert not bool(out["nonfinite"]) and not bool(out["truncated"])
+        assert float(out["hip_height"]) == pytest.approx(states[k][0])
+        td = out.clone()
+        td["action"] = torch.zeros(6)
+    blown = TagaBipedEnv(BipedEnvConfig(), physics=StubPhysics(1, states, [True, False, True]))
+    td = blown.reset()
+    td["action"] = torch.zeros(6)
+    out = blown.step(td)["next"]
+    td = out.clone()
+    td["action"] = torch.zeros(6)
+    out = blown.step(td)["next"]
+    assert bool(out["nonfinite"]) and bool(out["terminated"]) and not bool(out["fall"])
+    assert float(out["reward"]) == 0.0
+
+
+def test_a_load_perturbation_sets_the_hip_mass_at_its_time():
+    """From the first control interval at or after time_s the hip weighs value kg more
+    (PyBullet's own mass of the hip link is the oracle); a reset takes it off."""
+    import pybullet
+
+    cfg = BipedEnvConfig(perturbations=[Perturbation("load", time_s=0.012, value=6.0)])
+    env = TagaBipedEnv(cfg)
+    c = env.physics.clients[0]
+    mass = lambda: pybullet.getDynamicsInfo(c.body, 1, physicsClientId=c._p._client)[0]  # noqa: E731
+    td = env.reset()
+    masses = []
+    for _ in range(4):  # intervals start at 0, 5, 10, 15 ms
+        td["action"] = torch.zeros(6)
+        td = env.step(td)["next"].clone()
+        masses.append(mass())
+    assert masses == [48.0, 48.0, 48.0, 54.0]
+    env.reset()
+    assert mass() == 48.0

@@ -65,3 +65,32 @@ def test_batched_learner_preset_and_its_constraint():
     assert cfg.algo.actor_lr == 0.05
     with pytest.raises(ValueError, match="rollout_batch"):
         config.to_dataclass(load("train", ["algo=batched8", "algo.episodes_per_update=4"]))
+
+
+def test_the_config_groups_compose_to_what_they_say():
+    """Each group option reaches the dataclasses with its own values."""
+    full = config.to_dataclass(load("train", ["critic=ngnet_full"]))
+    assert full.critic.features == ["cpg_u", "cpg_v", "hip_z", "hip_vel", "theta", "dtheta",
+                                    "action_delta_flexor"]  # fmt: skip
+    assert full.critic.in_dim == 41
+    reduced = config.to_dataclass(load("train"))
+    assert reduced.critic.in_dim == 19 and reduced.critic.features[-2] == "contact"
+    zero = config.to_dataclass(load("train", ["actor=zero"]))
+    assert zero.actor.preset == "zero"
+    from cpgrl.cpg.feedback import initial_gains
+
+    assert initial_gains(zero.actor).abs().sum() == 0
+    assert config.to_dataclass(load("train", ["logger=none"])).logger.backend == "none"
+    assert config.to_dataclass(load("train")).logger.backend == "csv"
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        swept = compose(config_name="train", overrides=["+sweep=seeds5"], return_hydra_config=True)
+    assert str(swept.hydra.sweeper.params.seed) == "0,1,2,3,4"
+    assert swept.hydra.launcher._target_.endswith("BasicLauncher")
+
+
+def test_world_options_compose():
+    cfg = config.to_dataclass(load("walk", ["env.terrain.kind=slope", "env.terrain.slope_deg=-4",
+                                           "env.perturbations=[{kind:push,time_s:5,value:40}]",
+                                           "env.reward.preset=locomotion"]))  # fmt: skip
+    assert cfg.env.terrain.slope_deg == -4.0 and cfg.env.perturbations[0].value == 40.0
+    assert cfg.env.reward.terms == ("reward_forward", "reward_alive", "reward_ctrl")

@@ -13,23 +13,21 @@ from cpgrl.algos.cpg_actor_critic import (
     CPGActorLoss,
     FlexorNoise,
     build,
-    critic_pass,
-    exploration_policy,
     train,
 )
+from cpgrl.algos.critics import CriticConfig, NGnetCritic
 from cpgrl.cpg.feedback import ActorConfig, FeedbackActor
 from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs.virtual import VirtualEnvConfig
 from cpgrl.ngnet import NGnetConfig
-from cpgrl.ngnet.critic import CriticConfig, QCritic, features, sarsa_target
 
 REDUCED = ["hip_z", "hip_vel", "theta", "dtheta", "contact", "action_flexor"]
 REDUCED_DELTA = [*REDUCED[:-1], "action_delta_flexor"]
 
 
-def one_unit_critic(slope: float) -> QCritic:
+def one_unit_critic(slope: float) -> NGnetCritic:
     """Q(z) = slope * sum(u_flex scaled): a hand-made critic that rewards larger u."""
-    critic = QCritic(CriticConfig(features=REDUCED, ngnet=NGnetConfig(max_units=1)))
+    critic = NGnetCritic(CriticConfig(features=REDUCED, ngnet=NGnetConfig(max_units=1)))
     net = critic.net
     net.alive[0] = True
     net.w[0, 0, -7:-1] = slope  # the six action inputs, before the bias column
@@ -41,7 +39,7 @@ def fake_batch(t=7, seed=0):
     g = torch.Generator().manual_seed(seed)
     r = lambda *s: torch.randn(*s, generator=g)  # noqa: E731
     return TensorDict({
-        "sensors": r(t, 8), ("cpg", "y"): r(t, 12).abs(), "hip_pos": r(t, 2), "hip_vel": r(t, 2),
+        "sensors": r(t, 8), ("cpg", "y"): r(t, 12).abs(), "hip_height": r(t, 1), "hip_vel": r(t, 2),
         "theta": r(t, 4), "dtheta": r(t, 4), "contact": (r(t, 2) > 0).float(), "action": r(t, 12),
     }, [t])  # fmt: skip
 
@@ -68,48 +66,11 @@ def test_actor_step_follows_dq_du(slope):
     assert (after - before) * slope > 0
 
 
-def test_sarsa_target():
-    r, q = torch.tensor([1.0, 1.0]), torch.tensor([2.0, 2.0])
-    term = torch.tensor([False, True])
-    assert sarsa_target(r, q, term, 0.5).tolist() == [2.0, 1.0]
-
-
-def test_critic_features_scale_and_order():
-    td = fake_batch(3)
-    z = features(td, REDUCED)
-    assert z.shape == (3, 19)
-    torch.testing.assert_close(z[:, 0], (td["hip_pos"][:, 1] - 1.0) / 0.05)
-    torch.testing.assert_close(z[:, -6:], td["action"][:, 0::2] / 5.0)
-
-
 def test_noise_mirrors_flexor_and_extensor():
     noise = FlexorNoise(0.5, seed=0)
     out = noise(torch.zeros(4, 12))
     torch.testing.assert_close(out[:, 0::2], -out[:, 1::2])
     assert out.std() > 0.2
-
-
-def test_critic_td_error_falls_with_a_fixed_actor():
-    """Taga's gains, the actor held fixed: the critic's TD error falls as it learns
-    (measured: 0.09 in the first episodes, 0.035 after 25)."""
-    algo = AlgoConfig(episodes=1, noise_sigma=0.3, gamma=0.9)
-    critic_cfg = CriticConfig(features=REDUCED_DELTA)
-    state = build(
-        VirtualEnvConfig(episode_s=2.0),
-        CPGConfig(),
-        ActorConfig(preset="taga"),
-        critic_cfg,
-        algo,
-        seed=0,
-    )
-    policy = exploration_policy(state.actor, state.noise)
-    errs = []
-    for _ in range(25):
-        with torch.no_grad():
-            td = state.env.rollout(1000, policy=policy)
-        errs.append(critic_pass(state.critic, td, None, algo.gamma)["td_error"])
-    first, last = sum(errs[:3]) / 3, sum(errs[-3:]) / 3
-    assert last < 0.6 * first, errs
 
 
 def small_run(tmp_episodes, seed=0):
@@ -132,15 +93,15 @@ def test_resume_reproduces_the_uninterrupted_run():
 
     crit = WalkCriterion(duration_s=1.0, window_s=0.5, min_touchdowns=0)
     full, algo = small_run(6)
-    whole = train(full, algo, CPGConfig(), crit)
+    whole = train(full, algo, crit)
     part, algo3 = small_run(6)
     algo3.episodes = 3
-    train(part, algo3, CPGConfig(), crit)
+    train(part, algo3, crit)
     saved = part.state_dict()
     resumed, algo6 = small_run(6, seed=0)
     torch.manual_seed(123)  # the checkpoint, not the process, must fix the randomness
     resumed.load_state_dict(saved)
-    out = train(resumed, algo6, CPGConfig(), crit)
+    out = train(resumed, algo6, crit)
     assert [m["episode"] for m in out["history"]] == list(range(6))
     assert strip(out["history"]) == strip(whole["history"])
     assert out["final_gains"] == whole["final_gains"]
@@ -151,17 +112,9 @@ def test_gains_stay_in_the_box():
     algo.actor_lr = 100.0
     algo.optimizer = "sgd"
     state.actor.config.gain_box = 0.7
-    out = train(state, algo, CPGConfig())
+    out = train(state, algo)
     assert max(abs(g) for g in out["final_gains"]) <= 0.7 + 1e-6
     assert all(math.isfinite(g) for g in out["final_gains"])
-
-
-def test_value_module_view_matches_the_critic():
-    critic = one_unit_critic(1.0)
-    td = fake_batch(4)
-    out = critic.value_module()(td.clone())
-    want = critic(features(td, REDUCED).double()).float()
-    torch.testing.assert_close(out["state_action_value"], want)
 
 
 @pytest.mark.slow
@@ -171,7 +124,7 @@ def test_learns_to_walk_from_small_random_gains():
     state = build(
         VirtualEnvConfig(), CPGConfig(), ActorConfig(seed=0), CriticConfig(), algo, seed=0
     )
-    out = train(state, algo, CPGConfig())
+    out = train(state, algo)
     assert out["walked"] and out["episodes_to_walk"] <= 3000
 
 
@@ -185,7 +138,7 @@ def _noise_free_run(rollout_batch: int, episodes_per_update: int = 3, episodes: 
     # the raw action as critic input: without noise u - pi(S) would be 0 and teach nothing
     state = build(env, CPGConfig(), ActorConfig(seed=1), CriticConfig(features=REDUCED), algo, 0)
     start = [float(g) for g in state.actor.gains.detach()]
-    return state, train(state, algo, CPGConfig()), start
+    return state, train(state, algo), start
 
 
 def test_batched_rollouts_equal_sequential_episodes():
@@ -215,10 +168,33 @@ def test_the_episode_log_keeps_falls_and_blowups_apart():
     algo = AlgoConfig(episodes=1, eval_every=10**6, eval_min_gap=10**6)
     falls = build(VirtualEnvConfig(episode_s=2.0), CPGConfig(), ActorConfig(preset="zero"),
                   CriticConfig(), algo, 0)  # fmt: skip
-    (m,) = train(falls, algo, CPGConfig())["history"]
+    (m,) = train(falls, algo)["history"]
     assert m["fell"] and not m["blew_up"]
     # a velocity limit of 1 cm/s is passed within the first steps of the fall: a blow-up
     blows = build(VirtualEnvConfig(episode_s=2.0, blowup_velocity=0.01), CPGConfig(),
                   ActorConfig(preset="zero"), CriticConfig(), algo, 0)  # fmt: skip
-    (m,) = train(blows, algo, CPGConfig())["history"]
+    (m,) = train(blows, algo)["history"]
     assert m["blew_up"] and not m["fell"] and m["episode_length_s"] < 0.1
+
+
+def test_a_critic_of_another_kind_slots_into_the_loss():
+    """The loss needs only the critic protocol: a critic whose dQ/du is a fixed vector
+    (no NGnet, no feature names) gives the gradient -(1/T) sum_t g . du/da."""
+
+    class FixedGradient:
+        def __init__(self, g):
+            self.g = g
+
+        def q(self, td):
+            return torch.zeros(len(td), dtype=torch.float64)
+
+        def action_gradient(self, td, at="executed"):
+            return self.g.expand(len(td), 12)
+
+    g = torch.linspace(-1, 1, 12)
+    actor = FeedbackActor(ActorConfig(preset="random_small", seed=3))
+    td = fake_batch()
+    (grad,) = torch.autograd.grad(CPGActorLoss(actor, FixedGradient(g))(td)["loss_actor"],
+                                  actor.gains)  # fmt: skip
+    want = -torch.einsum("i,gis,ts->g", g, actor.basis, td["sensors"]) / len(td)
+    torch.testing.assert_close(grad, want)

@@ -26,17 +26,29 @@ def test_batched_equals_looped():
         torch.testing.assert_close(us[:, i], usi, rtol=0, atol=1e-12)
 
 
-def test_numpy_and_torch_paths_agree():
-    """The env integrates with numpy, the module with torch: one function, same numbers."""
-    cpg = MatsuokaCPG(dtype=torch.float64)
-    params = CPGConfig().arrays()
-    u_np, v_np = np.zeros(12), np.zeros(12)
-    u_t, v_t = cpg.initial_state((), dtype=torch.float64)
-    d = drive(500, ())
-    for k in range(500):
-        u_np, v_np = matsuoka.euler_step(u_np, v_np, d[k].numpy(), 1e-3, *params)
-        u_t, v_t = cpg.step(u_t, v_t, d[k], 1e-3)
-    np.testing.assert_allclose(u_t.numpy(), u_np, atol=1e-12)
+def test_the_compiled_interval_equals_the_pure_functions():
+    """cpgrl.envs.kernels.cpg_interval (the env's CPG) against matsuoka.euler_step on
+    numpy arrays (the pure functions, an independent path): the state after each
+    interval and the torques relu(u) @ TORQUE_MATRIX written before each physics step."""
+    from cpgrl.envs import kernels
+    from cpgrl.envs.reference import TORQUE_MATRIX
+
+    w, tau, tau_adapt, beta, u0 = CPGConfig().arrays()
+    n, steps = 3, 30
+    u, v = np.zeros((n, 12)), np.zeros((n, 12))
+    u_ref, v_ref = u.copy(), v.copy()
+    torques = np.zeros((steps, n, 6))
+    g = torch.Generator().manual_seed(0)
+    for _ in range(5):
+        d = (torch.randn(n, 12, generator=g, dtype=torch.float64) * 2).numpy()
+        kernels.cpg_interval(u, v, d, np.ones(n, dtype=bool), 1e-3, steps, w, tau, tau_adapt,
+                             beta, np.full(n, u0), TORQUE_MATRIX, False, torques)  # fmt: skip
+        for k in range(steps):
+            np.testing.assert_allclose(torques[k], matsuoka.relu(u_ref) @ TORQUE_MATRIX,
+                                       rtol=1e-12, atol=1e-12)  # fmt: skip
+            u_ref, v_ref = matsuoka.euler_step(u_ref, v_ref, d, 1e-3, w, tau, tau_adapt, beta, u0)
+        np.testing.assert_allclose(u, u_ref, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(v, v_ref, rtol=1e-12, atol=1e-12)
 
 
 def euler_vs_fine_rk4(dt: float, seconds: float = 1.0) -> torch.Tensor:

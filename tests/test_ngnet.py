@@ -381,7 +381,7 @@ def test_the_same_sample_repeated_under_forgetting_keeps_its_target():
     """The training critic's settings (lambda < 1): one sample repeated 10,000 times
     collapses its unit's samples onto a point; the ridge's absolute floor keeps C regular
     and the prediction stays at the target (it drifted to 2.6 from 0.7 before)."""
-    from cpgrl.ngnet.critic import CriticConfig
+    from cpgrl.algos.critics import CriticConfig
 
     net = NGnet(19, 1, CriticConfig().ngnet)
     g = torch.Generator().manual_seed(0)

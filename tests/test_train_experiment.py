@@ -190,7 +190,8 @@ def test_a_corrupt_checkpoint_falls_back_to_the_previous_one(tmp_path):
 @pytest.mark.parametrize("override,key", [
     ("algo.checkpoint_every=0", "algo.checkpoint_every"), ("algo.eval_every=0", "algo.eval_every"),
     ("algo.episodes=0", "algo.episodes"), ("algo.nstep=0", "algo.nstep"),
-    ("env.push_duration_s=0", "env.push_duration_s"), ("env.init_noise=-0.1", "env.init_noise"),
+    ("env.perturbations=[{kind:push,duration_s:0}]", "env.perturbations[].duration_s"),
+    ("env.init_noise=-0.1", "env.init_noise"),
     ("+algo.bogus=3", "algo.bogus"), ("video.format=avi", "video.format"),
     ("cpg.tau_distal=1e-5", "cpg.tau_distal"),
 ])  # fmt: skip

@@ -13,13 +13,12 @@ from cpgrl.algos.cpg_actor_critic import (
     AlgoConfig,
     CPGActorLoss,
     build,
-    critic_pass,
     exploration_policy,
 )
+from cpgrl.algos.critics import CriticConfig
 from cpgrl.cpg.feedback import ActorConfig, initial_gains
 from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs.virtual import VirtualEnvConfig
-from cpgrl.ngnet.critic import CriticConfig
 
 FEATURES = ["hip_z", "hip_vel", "theta", "dtheta", "contact", "action_delta_flexor"]
 
@@ -45,7 +44,7 @@ def test_runs_under_torchrl_trainer():
         batch = batch.to_tensordict()
         done = batch["next", "done"].flatten()
         assert done[-1] and not done[:-1].any()  # exactly one episode per batch
-        critic_pass(critic, batch, None, algo.gamma)
+        critic.update(batch, None, algo.gamma)
         shadow_opt.zero_grad()
         CPGActorLoss(shadow, critic)(batch)["loss_actor"].backward()
         shadow_opt.step()

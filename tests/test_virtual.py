@@ -3,6 +3,8 @@ its gait numbers are the oracles."""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 import torch
@@ -148,8 +150,8 @@ def test_partial_steps_freeze_finished_sub_envs():
     assert tds.shape[1] == 34  # env 0 runs to its 1 s limit (34 steps of 30 ms)
     assert not bool(done[0, :-1].any()) and bool(tds["next", "truncated"][0, -1])
     # the fallen body was frozen: its physics clock stopped at the fall
-    assert env.physics[1].time == pytest.approx(end_fall * 0.03)
-    assert env.physics[0].time == pytest.approx(34 * 0.03)
+    assert env.physics.time[1] == pytest.approx(end_fall * 0.03)
+    assert env.physics.time[0] == pytest.approx(34 * 0.03)
     # and its part of the batch equals the same controller alone
     single = VirtualBipedEnv(VirtualEnvConfig(episode_s=1.0))
     alone = single.rollout(100, policy=make_actor_module(actors[1]))
@@ -200,7 +202,7 @@ def test_a_cpg_blowup_ends_the_episode_flagged_with_finite_outputs():
     env = VirtualBipedEnv(batch_size=(2,))
     unstable = CPGConfig()
     unstable.tau_distal = 1e-5
-    env._cpg_params = unstable.arrays()
+    env._cpg_params = unstable.arrays()[:4]  # (w, tau, tau_adapt, beta)
     td = env.reset()
     td["action"] = torch.zeros(2, 12)
     out = env.step(td)["next"]
@@ -233,9 +235,42 @@ def test_reset_never_returns_an_invalid_state_silently(monkeypatch):
     ("init_noise", float("inf"), "env.init_noise"), ("init_noise", float("nan"), "env.init_noise"),
     ("init_noise", -0.1, "env.init_noise"), ("blowup_velocity", 0.0, "env.blowup_velocity"),
     ("blowup_velocity", float("nan"), "env.blowup_velocity"),
-    ("blowup_height", 1.0, "env.blowup_height"), ("push_duration_s", 0.0, "env.push_duration_s"),
+    ("blowup_height", 1.0, "env.blowup_height"),
+    ("perturbations", [{"kind": "push", "duration_s": 0.0}], "env.perturbations[].duration_s"),
+    ("perturbations", [{"kind": "kick"}], "env.perturbations[].kind"),
     ("n_substeps", 30.0, "env.n_substeps"), ("fall_height", 1.2, "env.fall_height"),
 ])  # fmt: skip
 def test_invalid_env_configs_are_refused_naming_the_key(field, value, key):
-    with pytest.raises(ValueError, match=key.replace(".", r"\.")):
+    with pytest.raises(ValueError, match=re.escape(key)):
         VirtualEnvConfig(**{field: value})
+
+
+def _taga_rollout(cfg: VirtualEnvConfig, cpg: CPGConfig, steps: int):
+    env = VirtualBipedEnv(cfg, cpg)
+    with torch.no_grad():
+        return env.rollout(steps, policy=make_actor_module(FeedbackActor(TAGA)))
+
+
+def test_a_change_of_u0_acts_from_its_time():
+    """A u0 perturbation at t = 0 is the CPG built with that u0, to the bit; one at
+    0.3 s leaves the first 10 intervals (30 ms each) as they were and changes the rest."""
+    from cpgrl.envs.perturbations import Perturbation
+
+    change = lambda t: VirtualEnvConfig(perturbations=[Perturbation("u0", time_s=t, value=6.0)])  # noqa: E731
+    from_start = _taga_rollout(change(0.0), CPGConfig(), 20)
+    built = _taga_rollout(VirtualEnvConfig(), CPGConfig(u0=6.0), 20)
+    assert torch.equal(from_start["next", "cpg", "u"], built["next", "cpg", "u"])
+    later = _taga_rollout(change(0.3), CPGConfig(), 20)
+    plain = _taga_rollout(VirtualEnvConfig(), CPGConfig(), 20)
+    assert torch.equal(later["next", "hip_pos"][:10], plain["next", "hip_pos"][:10])
+    assert not torch.equal(later["next", "cpg", "u"][10:], plain["next", "cpg", "u"][10:])
+
+
+def test_the_env_sensors_are_tagas_sensor_vector():
+    """The "sensors" output is matsuoka.sensors of the env's own theta, dtheta, contact."""
+    from cpgrl.cpg import matsuoka
+
+    td = _taga_rollout(VirtualEnvConfig(), CPGConfig(), 40)["next"]
+    want = matsuoka.sensors(td["theta"], td["dtheta"], td["contact"])
+    torch.testing.assert_close(td["sensors"], want)
+    assert td["contact"].sum() > 0  # stance happened, so the gated entries were exercised

@@ -21,19 +21,18 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.objectives import LossModule
 
+from cpgrl.algos.critics import Critic, CriticConfig, make_critic
 from cpgrl.cpg.feedback import ActorConfig, FeedbackActor
 from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
 from cpgrl.evaluate import evaluate_walk
 from cpgrl.gait import WalkCriterion
-from cpgrl.ngnet.critic import CriticConfig, QCritic
 from cpgrl.validation import check_choice, check_float, check_int
 
 log = logging.getLogger(__name__)
@@ -158,39 +157,32 @@ class CPGActorLoss(LossModule):
     """Phase 2's objective: ``-(1/T) sum_t dQ/du(z_t) . u_psi(S_t, y_t)``.
 
     Its gradient in psi is ``-(1/T) sum_t dQ/du . du/dpsi`` (Sato et al. 2002, eq. 9), with
-    ``dQ/du`` from the critic (held constant) and ``du/dpsi`` by autograd through the
-    actor. Reads ``"sensors"``, ``("cpg", "y")`` and the critic's features of a trajectory.
+    ``dQ/du`` from the critic (held constant, :meth:`Critic.action_gradient`) and
+    ``du/dpsi`` by autograd through the actor. Reads ``"sensors"``, ``("cpg", "y")`` and
+    what the critic reads of a trajectory.
 
     Args:
-        actor: the :class:`FeedbackActor`; critic: the :class:`QCritic`;
+        actor: the :class:`FeedbackActor`; critic: a :class:`~cpgrl.algos.critics.Critic`;
         normalize: ``"mean"`` or ``"sum"`` over time;
         grad_at: ``"executed"`` (dQ/du at the saved z, noise included: the paper's eq. 9)
             or ``"policy"`` (at u = pi(S), the deterministic policy gradient's point;
-            needs a critic whose action block is ``u - pi(S)``).
+            the critic refuses it unless its action block is ``u - pi(S)``).
     """
 
-    def __init__(self, actor: FeedbackActor, critic: QCritic, normalize: str = "mean",
+    def __init__(self, actor: FeedbackActor, critic: Critic, normalize: str = "mean",
                  grad_at: str = "executed"):  # fmt: skip
         super().__init__()
         self.actor = actor
         self.critic = critic
         self.normalize = normalize
         self.grad_at = grad_at
-        if grad_at == "policy" and "delta" not in critic.config.features[-1]:
-            raise ValueError("grad_at='policy' needs the critic's action block to be u - pi(S)")
 
     def forward(self, td: TensorDictBase) -> TensorDict:
-        z = self.critic.features(td).double()
-        if self.grad_at == "policy":
-            z = z.clone()
-            z[:, -self.critic.config.action_dim :] = 0.0
         with torch.no_grad():
-            g = self.critic.action_gradient(z).float()  # dQ/du in scaled units
-            q = self.critic(z)
+            g = self.critic.action_gradient(td, at=self.grad_at)  # dQ/du, (T, 12)
+            q = self.critic.q(td)
         u = self.actor(td["sensors"], td["cpg", "y"])
-        if self.critic.config.features[-1].endswith("flexor"):
-            u = u[..., 0::2]
-        surrogate = (g * u / self.critic.action_scale).sum(-1)
+        surrogate = (g * u).sum(-1)
         total = surrogate.mean() if self.normalize == "mean" else surrogate.sum()
         return TensorDict(
             {"loss_actor": -total, "q_mean": q.mean().float(), "dq_du_norm": g.norm(dim=-1).mean()},
@@ -198,46 +190,12 @@ class CPGActorLoss(LossModule):
         )
 
 
-def critic_pass(critic: QCritic, td: TensorDictBase, z_last: torch.Tensor | None, gamma: float,
-                nstep: int = 1) -> dict:  # fmt: skip
-    """On-line EM over one episode in time order towards the Sarsa target
-    ``r_t + gamma Q(z_{t+1})`` (``nstep = 1``, the paper's eq. 8), or its n-step form
-    ``sum_{k<n} gamma^k r_{t+k} + gamma^n Q(z_{t+n})``; no bootstrap past a terminal
-    step. ``z_last`` is the input after the final step (None when the episode ended
-    terminal).
-
-    Returns:
-        ``td_error``: the mean of |target_t - Q(z_t)| just before each update (for
-        ``nstep = 1``, the one-step TD error), and the unit counts.
-    """
-    z = critic.features(td).double()
-    r = td["next", "reward"].double().reshape(-1)
-    terminal = bool(td["next", "terminated"][-1])
-    n_t = len(z)
-    powers = gamma ** torch.arange(nstep, dtype=r.dtype)
-    errs, produced, deleted = [], 0, 0
-    for t in range(n_t):
-        end = min(t + nstep, n_t)
-        target = (powers[: end - t] * r[t:end]).sum()
-        nxt = z[end] if end < n_t else (None if terminal else z_last)
-        if nxt is not None:
-            with torch.no_grad():
-                target = target + gamma ** (end - t) * critic(nxt[None])[0, 0]
-        d = critic.net.update(z[t], target.reshape(1))
-        if d["error"] == d["error"]:  # NaN on the very first sample (no unit yet)
-            errs.append(d["error"])
-        produced += d["produced"]
-        deleted += d["deleted"]
-    return {"td_error": float(np.mean(errs)) if errs else float("nan"),
-            "units": critic.net.n_units, "produced": produced, "deleted": deleted}  # fmt: skip
-
-
 @dataclass
 class TrainState:
     """Everything a run needs to continue exactly where it stopped."""
 
     actor: FeedbackActor
-    critic: QCritic
+    critic: Critic
     optimizer: torch.optim.Optimizer
     noise: FlexorNoise
     env: VirtualBipedEnv
@@ -293,7 +251,7 @@ def build(env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, actor_cfg: ActorConfig,
     bs = (algo.rollout_batch,) if algo.rollout_batch > 1 else ()
     env = VirtualBipedEnv(env_cfg, cpg_cfg, batch_size=bs, seed=seed)
     actor = FeedbackActor(actor_cfg)
-    critic = QCritic(critic_cfg)
+    critic = make_critic(critic_cfg)
     params = [p for p in actor.parameters() if p.requires_grad]
     opt_cls = torch.optim.SGD if algo.optimizer == "sgd" else torch.optim.Adam
     optimizer = opt_cls(params, lr=algo.actor_lr)
@@ -304,7 +262,6 @@ def build(env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, actor_cfg: ActorConfig,
 def train(
     state: TrainState,
     algo: AlgoConfig,
-    cpg_cfg: CPGConfig,
     criterion: WalkCriterion | None = None,
     logger=None,
     progress: Callable[[dict], None] | None = None,
@@ -314,7 +271,8 @@ def train(
 
     Args:
         state: from :func:`build` (or resumed with ``state.load_state_dict``).
-        algo: :class:`AlgoConfig`; cpg_cfg: the basic CPG (for the walk tests).
+        algo: :class:`AlgoConfig` (the walk tests run on the state's env: its config and
+            its basic CPG, given once when the env was built).
         criterion: the walk criterion.
         logger: a TorchRL logger (``log_scalar(name, value, step)``), optional.
         progress: called with each episode's metrics.
@@ -351,7 +309,7 @@ def train(
             if state.episode >= algo.episodes:
                 break
             t1 = time.perf_counter()
-            m = _learn(state, algo, loss_fn, policy, td, cpg_cfg, criterion, any_survived)
+            m = _learn(state, algo, loss_fn, policy, td, criterion, any_survived)
             m["wall_s"] = wall_rollout + time.perf_counter() - t1
             state.history.append(m)
             state.episode += 1
@@ -384,7 +342,7 @@ def train(
 
 
 def _learn(state: TrainState, algo: AlgoConfig, loss_fn: CPGActorLoss, policy, td,
-           cpg_cfg: CPGConfig, criterion: WalkCriterion, batch_survived: bool) -> dict:  # fmt: skip
+           criterion: WalkCriterion, batch_survived: bool) -> dict:  # fmt: skip
     """Learn from one rolled-out episode: the critic's pass, the actor's gradient (and
     step, at the end of an ``episodes_per_update`` group), the walk test when due (at
     the end of a batch of rollouts: when it crossed a multiple of ``eval_every``, or
@@ -393,13 +351,12 @@ def _learn(state: TrainState, algo: AlgoConfig, loss_fn: CPGActorLoss, policy, t
     ep = state.episode
     actor, critic = state.actor, state.critic
     last = td[-1]["next"]
-    z_last = None
-    if not bool(last["terminated"]):
+    bootstrap = None
+    if not bool(last["terminated"]):  # the step after the last, with the actor's action
         with torch.no_grad():
-            nxt = policy(last.clone())
-        z_last = critic.features(nxt).double()
+            bootstrap = policy(last.clone())
     # critic: on-line EM over the episode in time order
-    cstats = critic_pass(critic, td, z_last, algo.gamma, algo.nstep)
+    cstats = critic.update(td, bootstrap, algo.gamma, algo.nstep)
     # --- phase 2: actor step on the saved trajectory
     lstats = {"q_mean": float("nan"), "dq_du_norm": float("nan")}
     if ep >= algo.critic_warmup:
@@ -432,7 +389,7 @@ def _learn(state: TrainState, algo: AlgoConfig, loss_fn: CPGActorLoss, policy, t
     due = (ep + 1) % algo.eval_every < n
     gap_ok = ep - state.last_eval >= algo.eval_min_gap
     if (ep + 1) % n == 0 and (due or (batch_survived and gap_ok)):
-        ev = evaluate_walk(state.env.config, cpg_cfg, actor, criterion)
+        ev = evaluate_walk(state.env.config, state.env.cpg_config, actor, criterion)
         state.last_eval = ep
         m.update(eval_walks=ev["walks"], eval_distance_m=ev["distance_m"],
                  eval_speed_mps=ev["mean_speed_mps"], eval_time_s=ev["time_survived_s"])  # fmt: skip

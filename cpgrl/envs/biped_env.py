@@ -1,5 +1,10 @@
 """Taga's biped as a TorchRL environment (body only: the action is the six joint torques).
 
+The env is the MDP only: the body is simulated behind the batched physics seam
+(:mod:`cpgrl.envs.physics`, ``env.backend``), its layout is the table of
+:mod:`cpgrl.envs.body`, the reward terms are :mod:`cpgrl.envs.rewards`, the ground is
+:mod:`cpgrl.envs.terrain` and the perturbations :mod:`cpgrl.envs.perturbations`.
+
 MDP (one RL step = ``n_substeps`` physics steps of ``physics.dt``, the action held):
 
 * **Action** ``"action"``, shape ``(*batch, 6)``: model torques ``(Tr1 .. Tr6)`` in N m,
@@ -12,33 +17,37 @@ MDP (one RL step = ``n_substeps`` physics steps of ``physics.dt``, the action he
   ===================  =====  ==================================================
   key                  size   content
   ===================  =====  ==================================================
-  ``hip_pos``          2      hip (x, z), m
+  ``hip_pos``          2      hip (x, z), m, world frame
   ``hip_vel``          2      hip (dx, dz), m/s
+  ``hip_height``       1      hip above the ground under it, m
   ``theta``            4      thigh_r, thigh_l, shank_r, shank_l, rad
   ``dtheta``           4      their rates, rad/s
-  ``foot_height``      2      z of the right and left foot, m
+  ``foot_height``      2      right and left foot above the ground under it, m
   ``contact``          2      contact flags (c_r, c_l), 0 or 1
   ``grf``              4      ground forces (Fx_r, Fz_r, Fx_l, Fz_l), N
   ``time``             1      simulated time since reset, s
-  ``reward_height``    1      weighted height term of the reward
-  ``reward_speed``     1      weighted speed term of the reward
+  ``reward_<term>``    1      each weighted term of the reward (``env.reward``)
   ``fall``             1      True when the episode ended by a fall
   ``nonfinite``        1      True when it ended by a simulator blow-up
   ===================  =====  ==================================================
 
-* **Reward** ``r(t) = r~(x(t+1)) = 0.5 r_height + 0.02 r_speed`` (Sato et al. 2002), the
-  sum of ``reward_height`` and ``reward_speed``.
+* **Reward**: the sum of its terms. ``env.reward.preset="paper"`` (the default):
+  ``r(t) = r~(x(t+1)) = 0.5 r_height + 0.02 r_speed`` (Sato et al. 2002);
+  ``"locomotion"``: forward speed + alive bonus - control cost (gymnasium's walkers).
 * **Start state**: the spec's reference initial condition (section 5), plus optional
   Gaussian noise of ``init_noise`` rad on the four angles, drawn from the env's generator.
-* **Episode end**: ``terminated`` when the hip falls below ``fall_height`` (a fall) or the
-  state becomes non-finite or absurdly large (a blow-up: the last finite observation is
-  returned, never a NaN); ``truncated`` at ``episode_s`` of simulated time.
+* **Episode end**: ``terminated`` when the hip falls below ``fall_height`` above the
+  ground (a fall) or the state becomes non-finite or absurdly large (a blow-up: the last
+  finite observation is returned, never a NaN); ``truncated`` at ``episode_s`` of
+  simulated time.
+* **World**: ``env.terrain`` (flat, a slope, steps, uneven ground) and
+  ``env.perturbations`` (hip pushes, a load on the hip, a change of u0).
 
-Batching is native: ``batch_size=[N]`` holds N PyBullet clients in this process
-(faster than ``ParallelEnv`` on few cores, ``docs/speed.md``); partial resets through
-``"_reset"``; partial steps through torchrl's ``"_step"`` mask (what
-``rollout(break_when_all_done=True)`` passes): unmarked sub-envs are not simulated and
-repeat their last observation and done flags with zero reward.
+Batching is native: ``batch_size=[N]`` holds N sub-envs in this process (N PyBullet
+clients with the default backend, faster than ``ParallelEnv`` on few cores,
+``docs/speed.md``); partial resets through ``"_reset"``; partial steps through torchrl's
+``"_step"`` mask (what ``rollout(break_when_all_done=True)`` passes): unmarked sub-envs
+are not simulated and repeat their last observation and done flags with zero reward.
 """
 
 from __future__ import annotations
@@ -53,14 +62,11 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from cpgrl.envs import kernels, rewards
-from cpgrl.envs.biped_physics import (
-    OBS_SIZE,
-    REFERENCE_Q0,
-    BipedPhysics,
-    PhysicsConfig,
-)
-from cpgrl.validation import check_float, check_int
+from cpgrl.envs import body, kernels, perturbations, rewards
+from cpgrl.envs.perturbations import Perturbation
+from cpgrl.envs.physics import BACKENDS, PhysicsConfig, make_physics
+from cpgrl.envs.terrain import Terrain, TerrainConfig
+from cpgrl.validation import check_choice, check_float, check_int
 
 log = logging.getLogger(__name__)
 
@@ -70,49 +76,50 @@ class BipedEnvConfig:
     """Task settings of the biped env.
 
     Args:
-        physics: the :class:`PhysicsConfig`.
+        physics: the :class:`PhysicsConfig`; backend: the physics seam's backend.
+        terrain: the ground (:class:`TerrainConfig`); perturbations: what the env applies
+            during an episode (a list of :class:`Perturbation`).
+        reward: the reward (:class:`~cpgrl.envs.rewards.RewardConfig`).
         n_substeps: physics steps per RL step (the control interval is
             ``n_substeps * physics.dt``).
         episode_s: time limit of an episode (s); 5 s in the paper.
-        fall_height: the hip below this height (m) is a fall.
+        fall_height: the hip below this height above the ground (m) is a fall.
         init_noise: standard deviation (rad) of Gaussian noise on the initial angles.
-        height_weight, speed_weight: the reward's weights (0.5 and 0.02 in the paper).
         torque_limits: bound of each action entry (N m), Tr1..Tr6.
         blowup_velocity: a velocity (m/s or rad/s) beyond this magnitude, or a non-finite
             state, counts as a simulator blow-up (walking stays below about 20).
         blowup_height: the hip above this height (m) is a blow-up too (the body was
             thrown up by an unstable integration; it starts at 1.09 m).
-        push_time_s, push_impulse_ns, push_duration_s: a horizontal push on the hip
-            (N s, + forward) spread evenly over ``push_duration_s`` from ``push_time_s``
-            (``None``: no push), for robustness tests.
     """
 
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+    backend: str = "bullet"
+    terrain: TerrainConfig = field(default_factory=TerrainConfig)
+    perturbations: list[Perturbation] = field(default_factory=list)
+    reward: rewards.RewardConfig = field(default_factory=rewards.RewardConfig)
     n_substeps: int = 5
     episode_s: float = 5.0
     fall_height: float = 0.7
     init_noise: float = 0.0
-    height_weight: float = 0.5
-    speed_weight: float = 0.02
     torque_limits: list[float] = field(
         default_factory=lambda: [400.0, 400.0, 150.0, 150.0, 600.0, 600.0]
     )
     blowup_velocity: float = 200.0
     blowup_height: float = 5.0
-    push_time_s: float | None = None
-    push_impulse_ns: float = 0.0
-    push_duration_s: float = 0.1
 
     def __post_init__(self):
-        if isinstance(self.physics, dict):
-            self.physics = PhysicsConfig(**self.physics)
+        for name, cls in (("physics", PhysicsConfig), ("terrain", TerrainConfig),
+                          ("reward", rewards.RewardConfig)):  # fmt: skip
+            if isinstance(getattr(self, name), dict):
+                setattr(self, name, cls(**getattr(self, name)))
+        self.perturbations = [Perturbation(**p) if isinstance(p, dict) else p
+                              for p in self.perturbations]  # fmt: skip
+        check_choice("env.backend", self.backend, BACKENDS)
         check_int("env.n_substeps", self.n_substeps, 1)
         check_float("env.episode_s", self.episode_s, 0.0, lo_open=True)
-        start_z = REFERENCE_Q0[1]
+        start_z = body.START_HIP_HEIGHT
         check_float("env.fall_height", self.fall_height, hi=start_z, hi_open=True)
         check_float("env.init_noise", self.init_noise, 0.0, 1.0)
-        check_float("env.height_weight", self.height_weight)
-        check_float("env.speed_weight", self.speed_weight)
         if len(self.torque_limits) != 6:
             raise ValueError(f"env.torque_limits needs 6 entries, got {len(self.torque_limits)}")
         for k, lim in enumerate(self.torque_limits):
@@ -120,10 +127,6 @@ class BipedEnvConfig:
         check_float("env.blowup_velocity", self.blowup_velocity, 0.0, lo_open=True, allow_inf=True)
         # the body starts with its hip at start_z: a lower limit would flag every reset
         check_float("env.blowup_height", self.blowup_height, start_z, lo_open=True, allow_inf=True)
-        if self.push_time_s is not None:
-            check_float("env.push_time_s", self.push_time_s, 0.0)
-        check_float("env.push_impulse_ns", self.push_impulse_ns)
-        check_float("env.push_duration_s", self.push_duration_s, 0.0, lo_open=True)
 
     @property
     def control_dt(self) -> float:
@@ -136,15 +139,6 @@ class BipedEnvConfig:
         return int(math.ceil(self.episode_s / self.control_dt - 1e-9))
 
 
-# Output layout: (key, size) of the float entries taken from the measurement vector, in
-# buffer order, then time and the reward terms; the flags.
-_BODY_FLOATS = (
-    ("hip_pos", 2), ("hip_vel", 2), ("theta", 4), ("dtheta", 4), ("foot_height", 2),
-    ("contact", 2), ("grf", 4), ("time", 1), ("reward_height", 1), ("reward_speed", 1),
-    ("reward", 1),
-)  # fmt: skip
-_OBS_COLS = np.array([0, 1, 6, 7, 2, 3, 4, 5, 8, 9, 10, 11, 13, 15, 20, 21, 16, 17, 18, 19])
-_N_OBS_COLS = len(_OBS_COLS)
 _FLAG_KEYS = ("fall", "nonfinite", "terminated", "truncated", "done")
 
 
@@ -157,83 +151,103 @@ class TagaBipedEnv(EnvBase):
 
     Args:
         config: :class:`BipedEnvConfig`.
-        batch_size: ``()`` for one env or ``(N,)`` for N in-process PyBullet clients.
+        batch_size: ``()`` for one env or ``(N,)`` for N sub-envs in this process.
         seed: optional seed of the env's generator.
         device: torch device of the tensordicts (physics always runs on the CPU).
+        physics: a backend object implementing the physics seam for ``N`` sub-envs, in
+            place of the one ``config.backend`` names (for a custom simulator).
     """
 
     batch_locked = True
 
-    def __init__(
-        self, config: BipedEnvConfig | None = None, batch_size=(), seed=None, device="cpu"
-    ):
+    def __init__(self, config: BipedEnvConfig | None = None, batch_size=(), seed=None,
+                 device="cpu", physics=None):  # fmt: skip
         self.config = config or BipedEnvConfig()
         batch_size = torch.Size(batch_size)
         if len(batch_size) > 1:
             raise ValueError(f"batch_size must be () or (N,), got {tuple(batch_size)}")
         super().__init__(device=device, batch_size=batch_size)
         self.n_envs = int(np.prod(batch_size)) if len(batch_size) else 1
-        self._obs = np.zeros((self.n_envs, OBS_SIZE))
-        # each client writes its measurements straight into its row of self._obs
-        self.physics = [BipedPhysics(self.config.physics, out=row) for row in self._obs]
-        for phys in self.physics:
-            phys.set_blowup_limits(self.config.blowup_velocity, self.config.blowup_height)
+        c = self.config
+        self.terrain = Terrain(c.terrain) if physics is None else physics.terrain
+        self.physics = physics or make_physics(c.backend, self.n_envs, c.physics, self.terrain)
+        if self.physics.n != self.n_envs:
+            raise ValueError(f"the physics has {self.physics.n} sub-envs, the batch {self.n_envs}")
+        self.physics.set_blowup_limits(c.blowup_velocity, c.blowup_height)
+        self._push = perturbations.push_schedule(c.perturbations, self.n_envs)
+        self._loads = [p for p in c.perturbations if p.kind == "load"]
         self._steps = np.zeros(self.n_envs, dtype=np.int64)
         self._dead = np.zeros(self.n_envs, dtype=bool)  # blown up, waiting for a reset
         self._rng = np.random.default_rng(seed)
         # done flags (fall, terminated, truncated, nonfinite) of the last step
         self._last_done = tuple(np.zeros(self.n_envs, dtype=bool) for _ in range(4))
-        self._layout = None  # keys, sizes, width of the float outputs (at the first _pack)
         self._last_buf = None  # the float outputs of the last step (all finite)
         self._bounds = None  # (action spec, low, high) as arrays
+        self._make_layout()
         self._make_specs()
 
-    # ------------------------------------------------------------------ specs
-    def _body_specs(self) -> dict:
-        bs = self.batch_size
-        unb = {k: Unbounded(shape=(*bs, n)) for k, n in (
-            ("hip_pos", 2), ("hip_vel", 2), ("theta", 4), ("dtheta", 4),
-            ("foot_height", 2), ("grf", 4), ("time", 1),
-            ("reward_height", 1), ("reward_speed", 1))}  # fmt: skip
-        unb["contact"] = Bounded(0.0, 1.0, shape=(*bs, 2))
-        unb["fall"] = _bool_spec(bs)
-        unb["nonfinite"] = _bool_spec(bs)
-        return unb
-
-    def _extra_specs(self) -> dict:
-        """Observation specs a subclass adds (the virtual system's CPG state)."""
-        return {}
-
-    def _make_action_spec(self):
-        lim = torch.tensor(self.config.torque_limits, dtype=torch.float32)
-        return Bounded(-lim.expand(*self.batch_size, 6), lim.expand(*self.batch_size, 6))
+    # ------------------------------------------------------------------ layout and specs
+    def _make_layout(self) -> None:
+        """One table (``body.BODY_OUTPUTS``, the reward's terms, a subclass's extras) gives
+        the float buffer's columns: first those copied from the measurement matrix, then
+        those the env computes; the extras after them."""
+        sources = dict(body.BODY_SOURCES)
+        if self.terrain.flat:
+            sources.update(body.FLAT_SOURCES)
+        rows = [(k, n, sources[k]) for k, n, _ in body.BODY_OUTPUTS]
+        rows += [(term, 1, None) for term in self.config.reward.terms] + [("reward", 1, None)]
+        copied = [r for r in rows if r[2] is not None]
+        computed = [r for r in rows if r[2] is None]
+        self._cols = np.array([c for r in copied for c in r[2]], dtype=np.int64)
+        self._computed = [k for k, _, _ in computed]
+        self._own = [(k, n) for k, n, _ in copied + computed]  # the body's and the reward's
+        self._layout = self._own + self._extra_layout()
+        self._keys = [k for k, _ in self._layout]
+        self._sizes = [n for _, n in self._layout]
+        self._width = sum(self._sizes)
+        self._extra_col = len(self._cols) + sum(n for _, n, _ in computed)
 
     def _make_specs(self) -> None:
         bs = self.batch_size
-        self.observation_spec = Composite(**self._body_specs(), **self._extra_specs(), shape=bs)
+        obs = {k: Unbounded(shape=(*bs, n)) for k, n in self._own if k != "reward"}
+        obs["contact"] = Bounded(0.0, 1.0, shape=(*bs, 2))
+        for flag in body.FLAGS:
+            obs[flag] = _bool_spec(bs)
+        self.observation_spec = Composite(**obs, **self._extra_specs(), shape=bs)
         self.action_spec = self._make_action_spec()
         self.reward_spec = Unbounded(shape=(*bs, 1))
         self.done_spec = Composite(
             done=_bool_spec(bs), terminated=_bool_spec(bs), truncated=_bool_spec(bs), shape=bs
         )
 
+    def _make_action_spec(self):
+        lim = torch.tensor(self.config.torque_limits, dtype=torch.float32)
+        return Bounded(-lim.expand(*self.batch_size, 6), lim.expand(*self.batch_size, 6))
+
     # ------------------------------------------------------------------ seeding
     def _set_seed(self, seed: int | None) -> None:
         self._rng = np.random.default_rng(seed)
 
     # ------------------------------------------------------------------ hooks
-    def _begin_interval(self, action: np.ndarray, alive: np.ndarray) -> np.ndarray | None:
-        """Prepare a control interval (the virtual system integrates its CPG here).
-        Returns the envs whose internal state became non-finite (a blow-up), or None."""
-        return None
+    def _interval_torques(self, action: np.ndarray, alive: np.ndarray):
+        """The model torques of each physics step of the interval, ``(n_substeps, n, 6)``,
+        and the sub-envs whose internal state blew up (None: none can). Here: the action,
+        held (the virtual system integrates its CPG)."""
+        return np.broadcast_to(action, (self.config.n_substeps, *action.shape)), None
 
-    def _torques(self, action: np.ndarray, k: int) -> np.ndarray:
-        """Model torques ``(n, 6)`` for physics step ``k`` of the interval (here: the
-        action itself)."""
-        return action
+    def _begin_interval_due(self, t0: np.ndarray, stepping: np.ndarray) -> None:
+        """Perturbations that act from this interval on (a subclass adds its own)."""
+        for p in self._loads:
+            hit = perturbations.due(p, t0, self.config.control_dt) & stepping
+            if hit.any():
+                self.physics.set_hip_mass(np.flatnonzero(hit), body.HIP_MASS + p.value)
 
     def _reset_internal(self, idx: np.ndarray) -> None:
         """Reset the internal state of envs ``idx`` (the virtual system's CPG)."""
+
+    def _extra_specs(self) -> dict:
+        """Observation specs a subclass adds (the virtual system's CPG state)."""
+        return {}
 
     def _extra_layout(self) -> list:
         """``(key, size)`` of the float outputs a subclass adds (in :meth:`_extra_specs`)."""
@@ -262,7 +276,7 @@ class TagaBipedEnv(EnvBase):
 
     # ------------------------------------------------------------------ reset / step
     def _initial_state(self) -> tuple[np.ndarray, np.ndarray]:
-        q = np.array(REFERENCE_Q0)
+        q = np.array(body.REFERENCE_Q0)
         if self.config.init_noise > 0:
             q[2:] += self._rng.normal(0.0, self.config.init_noise, size=4)
         return q, np.zeros(6)
@@ -272,77 +286,69 @@ class TagaBipedEnv(EnvBase):
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(self.n_envs, -1).any(-1).cpu().numpy()
         idx = np.flatnonzero(mask)
-        for i in idx:
-            q, dq = self._initial_state()
-            if not np.isfinite(self.physics[i].reset(q, dq)).all():
-                raise RuntimeError(
-                    f"env {i}: the start state is invalid (q = {np.round(q, 4).tolist()}, "
-                    f"dq = {np.round(dq, 4).tolist()}): non-finite, or beyond "
-                    "env.blowup_velocity / env.blowup_height"
-                )
+        starts = [self._initial_state() for _ in idx]
+        q = np.array([s[0] for s in starts]).reshape(len(idx), 6)
+        dq = np.array([s[1] for s in starts]).reshape(len(idx), 6)
+        if self._loads:
+            self.physics.set_hip_mass(idx, body.HIP_MASS)
+        valid = self.physics.reset(idx, q, dq)
+        if not valid.all():
+            j = int(np.flatnonzero(~valid)[0])
+            raise RuntimeError(
+                f"env {int(idx[j])}: the start state is invalid (q = {np.round(q[j], 4).tolist()}, "
+                f"dq = {np.round(dq[j], 4).tolist()}): non-finite, or beyond "
+                "env.blowup_velocity / env.blowup_height"
+            )
         self._steps[idx] = 0
         self._dead[idx] = False
         for flags in self._last_done:
             flags[idx] = False
         self._reset_internal(idx)
         zeros = np.zeros(self.n_envs)
-        fall = np.zeros(self.n_envs, dtype=bool)
-        return self._pack(zeros, zeros, zeros, fall, fall, fall, reset_mask=mask)
+        no = np.zeros(self.n_envs, dtype=bool)
+        terms = {t: zeros for t in self.config.reward.terms}
+        return self._pack(terms, zeros, no, no, no, reset=True)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        c = self.config
         action = self._check_action(tensordict.get("action", None))
         stepping = ~self._dead
         partial = tensordict.get("_step", None)  # torchrl's partial steps
         if partial is not None:
             stepping &= partial.reshape(self.n_envs).cpu().numpy()
-        alive = stepping.copy()
-        blown = np.zeros(self.n_envs, dtype=bool)
-        live = [(i, self.physics[i]) for i in np.flatnonzero(alive)]
-        c = self.config
-        push_t, push_f = c.push_time_s, c.push_impulse_ns / c.push_duration_s
-        # a push window overlapping this interval: test it per physics step, else not
-        pushing = push_t is not None and any(
-            p.time < push_t + c.push_duration_s and p.time + c.control_dt > push_t for _, p in live
-        )
-        lost_inside = self._begin_interval(action, alive)
-        if lost_inside is not None and lost_inside.any():
-            for i in np.flatnonzero(lost_inside & alive):
-                self._blow_up(i, blown, alive)
-            live = [(i, p) for i, p in live if alive[i]]
-        for k in range(c.n_substeps):
-            tau = self._torques(action, k)
-            lost = False
-            for i, phys in live:
-                hf = 0.0
-                if pushing and 0.0 <= phys.time - push_t < c.push_duration_s - 1e-12:
-                    hf = push_f
-                if not phys.step(tau[i], True, hf):
-                    lost = self._blow_up(i, blown, alive)
-            if lost:
-                live = [(i, p) for i, p in live if alive[i]]
-        for i, phys in live:
-            if not phys.refresh():
-                self._blow_up(i, blown, alive)
+        self._begin_interval_due(self._steps * c.control_dt, stepping)
+        torques, lost_inside = self._interval_torques(action, stepping)
+        alive = stepping if lost_inside is None else stepping & ~lost_inside
+        valid = self.physics.advance(torques, alive, self._push)
+        blown = stepping & ~(alive & valid)
+        for i in np.flatnonzero(blown):
+            log.warning("env %d: simulator blow-up at t=%.4f s", i, self.physics.time[i])
+        self._dead |= blown
         self._steps[stepping] += 1
-        obs = self._obs
-        r_h = rewards.height_term(obs[:, 1], obs[:, 13], obs[:, 15], weight=c.height_weight)
-        r_s = rewards.speed_term(obs[:, 6], weight=c.speed_weight)
-        fall = (obs[:, 1] < c.fall_height) & ~blown
+        # --- the MDP, from the seam's named accessors
+        ph = self.physics
+        hip_height = ph.hip_height
+        fall = (hip_height < c.fall_height) & ~blown
+        lim = self._bounds[2][0]
+        terms = rewards.terms(c.reward, hip_height, ph.foot_height, ph.hip_vel[:, 0], action,
+                              lim, ~fall)  # fmt: skip
         terminated = fall | blown
         truncated = (self._steps >= c.max_steps) & ~terminated
         if not stepping.all():
             # a sub-env that was not stepped repeats its last output with no reward
-            r_h = np.where(stepping, r_h, 0.0)
-            r_s = np.where(stepping, r_s, 0.0)
+            terms = {k: np.where(stepping, v, 0.0) for k, v in terms.items()}
             fall = np.where(stepping, fall, self._last_done[0])
             terminated = np.where(stepping, terminated, self._last_done[1])
             truncated = np.where(stepping, truncated, self._last_done[2])
             blown = np.where(stepping, blown, self._last_done[3])
         if blown.any():
-            r_h = np.where(blown, 0.0, r_h)
-            r_s = np.where(blown, 0.0, r_s)
+            terms = {k: np.where(blown, 0.0, v) for k, v in terms.items()}
         self._last_done = (fall, terminated, truncated, blown)
-        return self._pack(r_h, r_s, r_h + r_s, fall, blown, terminated, truncated)
+        values = list(terms.values())
+        reward = values[0]
+        for v in values[1:]:
+            reward = reward + v
+        return self._pack(terms, reward, fall, blown, terminated, truncated)
 
     def _flag_nonfinite(self, buf: np.ndarray, flags: np.ndarray, reset: bool) -> None:
         """The last line of defence: a row of the outputs with a non-finite value (which
@@ -363,45 +369,43 @@ class TagaBipedEnv(EnvBase):
         fall, terminated, truncated, blown = self._last_done
         fall[bad], terminated[bad], truncated[bad], blown[bad] = False, True, False, True
 
-    def _blow_up(self, i: int, blown: np.ndarray, alive: np.ndarray) -> bool:
-        log.warning("env %d: simulator blow-up at t=%.4f s", i, self.physics[i].time)
-        blown[i], alive[i], self._dead[i] = True, False, True
-        return True
+    def _computed_columns(self, terms: dict, reward) -> np.ndarray:
+        """``(n, e)`` float64: the outputs the env computes, in layout order."""
+        values = {"time": self._steps * self.config.control_dt, "reward": reward, **terms}
+        if not self.terrain.flat:
+            values["hip_height"] = self.physics.hip_height
+            fh = self.physics.foot_height
+            values["foot_height"] = fh
+        cols = [np.asarray(values[k], dtype=np.float64).reshape(self.n_envs, -1)
+                for k in self._computed]  # fmt: skip
+        return np.concatenate(cols, axis=1)
 
-    def _pack(self, r_h, r_s, reward, fall, blown, terminated, truncated=None, reset_mask=None):
+    def _pack(self, terms, reward, fall, blown, terminated, truncated=None, reset=False):
         """The output tensordict: every float entry a view of one fresh float32 buffer,
         every flag a view of one bool buffer (one conversion each, not one per key)."""
         bs, n = self.batch_size, self.n_envs
-        if self._layout is None:
-            layout = [*_BODY_FLOATS, *self._extra_layout()]
-            self._layout = (
-                [k for k, _ in layout],
-                [m for _, m in layout],
-                sum(m for _, m in layout),
-            )
-        keys, sizes, width = self._layout
-        buf = np.empty((n, width), dtype=np.float32)
-        t = self._steps * self.config.control_dt
-        kernels.pack_body(self._obs, _OBS_COLS, t, r_h, r_s, reward, buf)
-        self._fill_extra(buf, _N_OBS_COLS + 4)
+        buf = np.empty((n, self._width), dtype=np.float32)
+        kernels.pack_outputs(self.physics.measurements, self._cols,
+                             self._computed_columns(terms, reward), buf)  # fmt: skip
+        self._fill_extra(buf, self._extra_col)
         flags = np.empty((n, 5), dtype=bool)
         flags[:, 0], flags[:, 1], flags[:, 2] = fall, blown, terminated
         flags[:, 3] = False if truncated is None else truncated
-        self._flag_nonfinite(buf, flags, reset_mask is not None)
+        self._flag_nonfinite(buf, flags, reset)
         np.logical_or(flags[:, 2], flags[:, 3], out=flags[:, 4])
         self._last_buf = buf
-        floats = torch.from_numpy(buf).view(*bs, width)
+        floats = torch.from_numpy(buf).view(*bs, self._width)
         bools = torch.from_numpy(flags).view(*bs, 5)
         if self.device != floats.device:
             floats, bools = floats.to(self.device), bools.to(self.device)
         data, nested = {}, {}
-        for k, v in zip(keys, floats.split(sizes, -1)):
+        for k, v in zip(self._keys, floats.split(self._sizes, -1)):
             if type(k) is tuple:
                 nested.setdefault(k[0], {})[k[1]] = v
             else:
                 data[k] = v
         data.update(zip(_FLAG_KEYS, bools.split(1, -1)))
-        if reset_mask is not None:
+        if reset:
             del data["reward"]
         for k, sub in nested.items():
             data[k] = TensorDict(sub, batch_size=bs, device=self.device)
@@ -409,12 +413,12 @@ class TagaBipedEnv(EnvBase):
 
     # ------------------------------------------------------------------ misc
     def render(self, index: int = 0, **kwargs) -> np.ndarray:
-        """RGB frame (H, W, 3) of sub-env ``index`` (PyBullet's software renderer)."""
-        return self.physics[index].render(**kwargs)
+        """RGB frame (H, W, 3) of sub-env ``index`` (the backend's renderer)."""
+        return self.physics.render(index, **kwargs)
 
     def close(self, *, raise_if_closed: bool = True) -> None:
-        for p in getattr(self, "physics", []):
-            p.close()
+        if getattr(self, "physics", None) is not None:
+            self.physics.close()
         try:
             super().close(raise_if_closed=raise_if_closed)
         except TypeError:

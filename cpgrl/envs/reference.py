@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from cpgrl.envs.body import REFERENCE_Q0
+
 # Torque table (spec taga_biped.md section 2): (T^I, T^E) per joint, flexor then extensor.
 TORQUE_GAINS = (
     (15.0, 85.0),
@@ -76,25 +78,30 @@ def max_deviation(
 Q_NAMES = ("hip_x", "hip_z", "theta_thigh_r", "theta_thigh_l", "theta_shank_r", "theta_shank_l")
 
 
-def replay_open_loop(ref: dict, config, until_s: float) -> dict:
-    """Replay the reference run's joint torques open loop on a fresh
-    :class:`~cpgrl.envs.biped_physics.BipedPhysics` (the torque table on the CSV's u,
-    ankles gated by the CSV's contacts, interpolated to the physics step).
+def replay_open_loop(ref: dict, config, until_s: float, backend: str = "bullet") -> dict:
+    """Replay the reference run's joint torques open loop on a fresh body of the physics
+    seam (``backend``): the torque table on the CSV's u, ankles gated by the CSV's
+    contacts (so the body's own contact gating is off), interpolated to the physics step.
 
     Returns:
         the maximum deviation of each generalized coordinate (``Q_NAMES``) over
         ``[0, until_s]``.
     """
-    from cpgrl.envs.biped_physics import BipedPhysics
+    from cpgrl.envs.physics import make_physics
+    from cpgrl.envs.terrain import Terrain
 
-    phys = BipedPhysics(config)
+    phys = make_physics(backend, 1, config, Terrain(), gate_ankle=False)
+    phys.reset(np.array([0]), np.array([REFERENCE_Q0]), np.zeros((1, 6)))
     tau_ref = torques_from_outputs(np.maximum(ref["u"], 0.0))
     tau_ref[:, 4:] *= ref["contact"]
+    active = np.ones(1, dtype=bool)
     ts, qs = [], []
     for k in range(int(round(until_s / config.dt)) + 1):
         t = k * config.dt
         ts.append(t)
-        qs.append(phys.observe()[:6].copy())
-        phys.step([np.interp(t, ref["t"], tau_ref[:, j]) for j in range(6)], gate_ankle=False)
+        qs.append(phys.q[0].copy())
+        tau = np.array([[[np.interp(t, ref["t"], tau_ref[:, j]) for j in range(6)]]])
+        phys.advance(tau, active)
+    phys.close()
     qs = np.array(qs)
     return max_deviation(ts, {n: qs[:, i] for i, n in enumerate(Q_NAMES)}, ref, until_s)

@@ -31,7 +31,7 @@ from torchrl.data import Bounded, Composite, Unbounded
 
 from cpgrl.cpg import matsuoka
 from cpgrl.cpg.network import CPGConfig
-from cpgrl.envs import kernels
+from cpgrl.envs import kernels, perturbations
 from cpgrl.envs.biped_env import BipedEnvConfig, TagaBipedEnv
 from cpgrl.envs.reference import TORQUE_MATRIX
 from cpgrl.validation import check_float
@@ -62,33 +62,30 @@ class VirtualEnvConfig(BipedEnvConfig):
 
 
 class VirtualBipedEnv(TagaBipedEnv):
-    """Basic CPG + PyBullet body; the action is the actor's input ``u`` to the 12 neurons.
+    """Basic CPG + the body; the action is the actor's input ``u`` to the 12 neurons.
 
     Args:
         config: :class:`VirtualEnvConfig`.
-        cpg: :class:`~cpgrl.cpg.network.CPGConfig` of the basic CPG (Taga's by default).
-        batch_size, seed, device: as for :class:`TagaBipedEnv`.
+        cpg: :class:`~cpgrl.cpg.network.CPGConfig` of the basic CPG (Taga's by default);
+            the env is where it is given (``env.cpg_config``), for every later use.
+        batch_size, seed, device, physics: as for :class:`TagaBipedEnv`.
     """
 
-    def __init__(
-        self,
-        config: VirtualEnvConfig | None = None,
-        cpg: CPGConfig | None = None,
-        batch_size=(),
-        seed=None,
-        device="cpu",
-    ):
+    def __init__(self, config: VirtualEnvConfig | None = None, cpg: CPGConfig | None = None,
+                 batch_size=(), seed=None, device="cpu", physics=None):  # fmt: skip
         config = config or VirtualEnvConfig()
         self.cpg_config = cpg or CPGConfig()
         self.cpg_config.check_step(config.physics.dt)
         n = int(np.prod(batch_size)) if len(batch_size) else 1
-        self._cpg_params = self.cpg_config.arrays()
+        w, tau, tau_adapt, beta, u0 = self.cpg_config.arrays()
+        self._cpg_params = (w, tau, tau_adapt, beta)
+        self._u0 = np.full(n, u0)  # the tonic drive of each sub-env (a perturbation moves it)
         self._u = np.zeros((n, matsuoka.N_NEURONS))
         self._v = np.zeros((n, matsuoka.N_NEURONS))
-        self._tau = np.zeros((n, 6))
         self._tau_seq = np.zeros((config.n_substeps, n, 6))
         self._uv_prev = (np.zeros_like(self._u), np.zeros_like(self._v))
-        super().__init__(config, batch_size=batch_size, seed=seed, device=device)
+        self._drives = [p for p in config.perturbations if p.kind == "u0"]
+        super().__init__(config, batch_size=batch_size, seed=seed, device=device, physics=physics)
 
     def _make_action_spec(self):
         lim = float(self.config.action_limit)
@@ -106,14 +103,20 @@ class VirtualBipedEnv(TagaBipedEnv):
             "torques": Unbounded(shape=(*bs, 6)),
         }
 
-    def _begin_interval(self, action, alive):
+    def _begin_interval_due(self, t0, stepping):
+        super()._begin_interval_due(t0, stepping)
+        for p in self._drives:
+            hit = perturbations.due(p, t0, self.config.control_dt) & stepping
+            self._u0[hit] = p.value
+
+    def _interval_torques(self, action, alive):
         # The CPG does not see the body inside an interval (u is held), so its whole
         # interval is integrated at once: the torques of every physics step.
         np.copyto(self._uv_prev[0], self._u)
         np.copyto(self._uv_prev[1], self._v)
         kernels.cpg_interval(
             self._u, self._v, action, alive, self.config.physics.dt, self.config.n_substeps,
-            *self._cpg_params, TORQUE_MATRIX, self.cpg_config.integrator == "rk4",
+            *self._cpg_params, self._u0, TORQUE_MATRIX, self.cpg_config.integrator == "rk4",
             self._tau_seq,
         )  # fmt: skip
         lost = ~(
@@ -122,20 +125,17 @@ class VirtualBipedEnv(TagaBipedEnv):
         if lost.any():  # a CPG blow-up: keep its last finite state for the outputs
             self._u[lost] = self._uv_prev[0][lost]
             self._v[lost] = self._uv_prev[1][lost]
-        return lost
-
-    def _torques(self, action, k):
-        return self._tau_seq[k]
+        return self._tau_seq, lost
 
     def _reset_internal(self, idx):
         self._u[idx] = 0.0
         self._v[idx] = 0.0
+        self._u0[idx] = self.cpg_config.u0  # (a change due at t = 0 acts at the first step)
 
     def _extra_layout(self) -> list:
         return [(("cpg", "u"), 12), (("cpg", "v"), 12), (("cpg", "y"), 12), ("sensors", 8),
                 ("torques", 6)]  # fmt: skip
 
     def _fill_extra(self, buf, col):
-        for i, phys in enumerate(self.physics):
-            self._tau[i] = phys.applied
-        kernels.pack_virtual(self._obs, self._u, self._v, self._tau, buf, col)
+        kernels.pack_virtual(self.physics.measurements, self._u, self._v, self.physics.applied,
+                             buf, col)  # fmt: skip

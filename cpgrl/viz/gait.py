@@ -14,7 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from cpgrl.envs.biped_physics import SHANK_LENGTH, THIGH_LENGTH  # noqa: E402
+from cpgrl.envs.body import SHANK_LENGTH, THIGH_LENGTH  # noqa: E402
 
 
 def segment_points(hip_pos: np.ndarray, theta: np.ndarray) -> dict[str, np.ndarray]:

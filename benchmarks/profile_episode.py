@@ -1,6 +1,6 @@
 """Where the time of one 5 s training episode goes.
 
-    python experiments/profile_episode.py [--episodes 6] [--threads 1] [--cprofile]
+    python benchmarks/profile_episode.py [--episodes 6] [--threads 1] [--cprofile]
 
 Runs the CPG-actor-critic (Taga's gains plus exploration noise, so that episodes last
 the full 5 s, no walk tests) with timers around the stages of the loop, and reports the
@@ -25,13 +25,13 @@ from collections import defaultdict
 import torch
 
 from cpgrl.algos import cpg_actor_critic as cac
+from cpgrl.algos.critics import CriticConfig, NGnetCritic
 from cpgrl.cpg.feedback import ActorConfig
 from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs.biped_env import TagaBipedEnv
-from cpgrl.envs.biped_physics import BipedPhysics
+from cpgrl.envs.physics.bullet import BipedClient
 from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
 from cpgrl.ngnet import online_em
-from cpgrl.ngnet.critic import CriticConfig, QCritic
 
 TOTALS: dict[str, float] = defaultdict(float)
 
@@ -53,16 +53,16 @@ def timed(name: str, fn):
 
 def instrument() -> None:
     """Wrap the stages (module attributes, so every caller sees the timed version)."""
-    BipedPhysics.step = timed("physics_step", BipedPhysics.step)
-    BipedPhysics.refresh = timed("physics_refresh", BipedPhysics.refresh)
-    VirtualBipedEnv._begin_interval = timed("cpg_interval", VirtualBipedEnv._begin_interval)
+    BipedClient.step = timed("physics_step", BipedClient.step)
+    BipedClient.refresh = timed("physics_refresh", BipedClient.refresh)
+    VirtualBipedEnv._interval_torques = timed("cpg_interval", VirtualBipedEnv._interval_torques)
     TagaBipedEnv._pack = timed("env_pack", TagaBipedEnv._pack)
     TagaBipedEnv._check_action = timed("env_check_action", TagaBipedEnv._check_action)
     TagaBipedEnv._step = timed("env_step_total", TagaBipedEnv._step)
     VirtualBipedEnv.rollout = timed("rollout_total", VirtualBipedEnv.rollout)
-    QCritic.forward = timed("critic_forward", QCritic.forward)
+    NGnetCritic.forward = timed("critic_forward", NGnetCritic.forward)
     online_em.update = timed("critic_em_update", online_em.update)
-    cac.critic_pass = timed("critic_pass_total", cac.critic_pass)
+    NGnetCritic.update = timed("critic_pass_total", NGnetCritic.update)
     cac.CPGActorLoss.forward = timed("actor_loss_forward", cac.CPGActorLoss.forward)
     cac._learn = timed("learn_total", cac._learn)
 
@@ -78,14 +78,14 @@ def main() -> None:
     state = cac.build(
         VirtualEnvConfig(), CPGConfig(), ActorConfig(preset="taga"), CriticConfig(), algo, seed=0
     )
-    cac.train(state, algo, CPGConfig())  # warm-up: compiled kernels loaded, units produced
+    cac.train(state, algo)  # warm-up: compiled kernels loaded, units produced
     instrument()
     per_episode = []
     while len(per_episode) < args.episodes and state.episode < 200:
         TOTALS.clear()
         algo.episodes = state.episode + 1
         t0 = time.perf_counter()
-        cac.train(state, algo, CPGConfig())
+        cac.train(state, algo)
         wall = time.perf_counter() - t0
         if state.history[-1]["episode_length_s"] >= 4.99:
             per_episode.append({"wall": wall, **TOTALS})
@@ -116,7 +116,7 @@ def main() -> None:
     if args.cprofile:
         algo.episodes = state.episode + 1
         prof = cProfile.Profile()
-        prof.runcall(cac.train, state, algo, CPGConfig())
+        prof.runcall(cac.train, state, algo)
         buf = io.StringIO()
         pstats.Stats(prof, stream=buf).sort_stats("tottime").print_stats(15)
         print(buf.getvalue())

@@ -1,6 +1,6 @@
 """Measurements behind the physics step and the control interval defaults.
 
-    python experiments/measure_physics.py [--quick]
+    python benchmarks/measure_physics.py [--quick]
 
 Prints three Markdown tables (recorded in docs/physics.md):
 1. open-loop replay of the reference torques, max deviation over 0.3 s, per physics step;
@@ -17,7 +17,7 @@ from pathlib import Path
 
 from cpgrl.cpg.feedback import ActorConfig, FeedbackActor
 from cpgrl.cpg.network import CPGConfig
-from cpgrl.envs.biped_physics import PhysicsConfig
+from cpgrl.envs.physics import PhysicsConfig
 from cpgrl.envs.reference import load_reference, max_deviation, replay_open_loop
 from cpgrl.envs.virtual import VirtualEnvConfig
 from cpgrl.evaluate import rollout_controller, trajectory_metrics

@@ -1,6 +1,6 @@
 """Benchmark every stage of the loop against raw PyBullet, in one run.
 
-    python experiments/bench.py [--seconds 2] [--no-parallel]
+    python benchmarks/bench.py [--seconds 2] [--no-parallel]
 
 Stages (rates in physics steps per second, i.e. simulated milliseconds per wall second,
 unless said; every ratio is to the raw rate of this same run):
@@ -42,17 +42,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_env import env_rate, raw_rate, step_rate  # noqa: E402
 
 from cpgrl.algos.cpg_actor_critic import AlgoConfig, build, train  # noqa: E402
+from cpgrl.algos.critics import CriticConfig, NGnetCritic  # noqa: E402
 from cpgrl.cpg.feedback import ActorConfig, FeedbackActor, make_actor_module  # noqa: E402
 from cpgrl.cpg.network import CPGConfig  # noqa: E402
-from cpgrl.envs.biped_physics import BipedPhysics, PhysicsConfig  # noqa: E402
+from cpgrl.envs.physics import PhysicsConfig  # noqa: E402
+from cpgrl.envs.physics.bullet import BipedClient  # noqa: E402
 from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig  # noqa: E402
-from cpgrl.ngnet.critic import CriticConfig, QCritic  # noqa: E402
 
 
 def api_floor_rate(seconds: float) -> float:
     """Physics steps per second of getJointStates + setJointMotorControlArray +
     stepSimulation on the biped, with zero torques (the floor of any controller)."""
-    phys = BipedPhysics()
+    phys = BipedClient()
     get, put, step = phys._get_states, phys._set_motors, phys._step
     body, joints, mode, zeros = phys.body, phys.joints, pybullet.TORQUE_CONTROL, [0.0] * 6
     n, t0 = 0, time.perf_counter()
@@ -95,7 +96,7 @@ def feedback_rate(env, seconds: float) -> float:
 
 
 def critic_rate(seconds: float) -> tuple[float, int]:
-    critic = QCritic(CriticConfig())
+    critic = NGnetCritic(CriticConfig())
     g = torch.Generator().manual_seed(0)
     n_in = critic.config.in_dim
     for _ in range(critic.config.ngnet.max_units * 3):  # fill the net towards its cap
@@ -128,7 +129,7 @@ def episode_wall(batch: int = 1, batches: int = 4) -> float:
     state = build(
         VirtualEnvConfig(), CPGConfig(), ActorConfig(preset="taga"), CriticConfig(), algo, seed=0
     )
-    hist = train(state, algo, CPGConfig())["history"]
+    hist = train(state, algo)["history"]
     groups = [hist[i : i + batch] for i in range(0, len(hist), batch)]
     full = [g for g in groups if all(m["episode_length_s"] >= 4.99 for m in g)] or groups
     return min(sum(m["wall_s"] for m in g) / len(g) for g in full)

@@ -1,6 +1,6 @@
 """Benchmark: the body env's step rate against raw PyBullet ``stepSimulation``.
 
-    python experiments/bench_env.py [--seconds 3] [--n-substeps 5] [--batch 1]
+    python benchmarks/bench_env.py [--seconds 3] [--n-substeps 5] [--batch 1]
 
 Both are measured in this one run on the same URDF and physics step. The env's rate is
 counted in physics steps per second (RL steps x n_substeps) so the ratio compares like
@@ -18,12 +18,13 @@ import pybullet
 import torch
 
 from cpgrl.envs.biped_env import BipedEnvConfig, TagaBipedEnv
-from cpgrl.envs.biped_physics import BipedPhysics, PhysicsConfig
+from cpgrl.envs.physics import PhysicsConfig
+from cpgrl.envs.physics.bullet import BipedClient
 
 
 def raw_rate(dt: float, seconds: float) -> float:
     """Bare stepSimulation calls per second on the biped URDF (motors off, no forces)."""
-    phys = BipedPhysics(PhysicsConfig(dt=dt))
+    phys = BipedClient(PhysicsConfig(dt=dt))
     step = phys._step
     n, t0 = 0, time.perf_counter()
     while time.perf_counter() - t0 < seconds:

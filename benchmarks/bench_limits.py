@@ -1,6 +1,6 @@
 """The limits of batching PyBullet clients on a CPU, measured in one run.
 
-    python experiments/bench_limits.py [--steps 20000]
+    python benchmarks/bench_limits.py [--steps 20000]
 
 * the cost of each of the three calls a controller of the biped makes per physics step
   (``getJointStates``, ``setJointMotorControlArray``, ``stepSimulation``), in us;
@@ -21,7 +21,7 @@ import time
 
 import pybullet
 
-from cpgrl.envs.biped_physics import BipedPhysics, _quiet_stdout, urdf_path
+from cpgrl.envs.physics.bullet import BipedClient, _quiet_stdout, urdf_path
 
 
 def per_call_us(fn, n: int) -> float:
@@ -60,7 +60,7 @@ def world_step_us(n_bodies: int, n: int) -> float:
 def threads_wall_s(n: int) -> tuple[float, float]:
     """Wall seconds of ``n`` steps of one client, and of ``n`` steps of each of two
     clients in two threads."""
-    a, b = BipedPhysics(), BipedPhysics()
+    a, b = BipedClient(), BipedClient()
 
     def run(phys):
         step = phys._step
@@ -83,7 +83,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=20000)
     n = ap.parse_args().steps
-    phys = BipedPhysics()
+    phys = BipedClient()
     body, joints = phys.body, phys.joints
     zeros = [0.0] * 6
     out = {

@@ -1,7 +1,7 @@
 """Benchmark the NGnet's on-line EM: the 2-D test function of Sato & Ishii (2000) and
 the cost of one update.
 
-    python experiments/bench_ngnet.py [--samples 50000]
+    python benchmarks/bench_ngnet.py [--samples 50000]
 
 Learns y = max(exp(-10 x1^2), exp(-50 x2^2), 1.25 exp(-5 (x1^2 + x2^2))) on [-1, 1]^2
 from samples with Gaussian noise of sd 0.1, one pass, and reports the normalized MSE on a
