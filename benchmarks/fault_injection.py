@@ -35,8 +35,8 @@ TRAIN = str(ROOT / "experiments" / "train.py")
 
 def settings(episodes: int, seed: int) -> list[str]:
     return [f"algo.episodes={episodes}", "algo.checkpoint_every=5", "algo.eval_every=20",
-            "env.episode_s=1.0", "video.enabled=false", "final_eval.duration_s=3",
-            "final_eval.push_impulses_ns=[20,-20]", "criterion.duration_s=3",
+            "env.episode_s=1.0", "video.enabled=false", "evaluation.long_s=3",
+            "evaluation.push_impulses_ns=[20]", "criterion.duration_s=3",
             "criterion.window_s=2", "criterion.min_touchdowns=1", f"seed={seed}"]  # fmt: skip
 
 

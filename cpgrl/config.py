@@ -22,6 +22,7 @@ from cpgrl.baselines.ppo import PPOConfig
 from cpgrl.cpg.feedback import ActorConfig
 from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs.virtual import VirtualEnvConfig
+from cpgrl.evaluate import EvalConfig
 from cpgrl.gait import WalkCriterion
 from cpgrl.validation import check_choice, check_float, check_int
 
@@ -84,27 +85,6 @@ class LoggerConfig:
 
 
 @dataclass
-class FinalEvalConfig:
-    """What is measured on the learned controller at the end of training.
-
-    Args:
-        duration_s: the long run for speed (s).
-        push_time_s: when the hip pushes start; push_impulses_ns: their impulses (N s,
-            + forward), each spread over 0.1 s, one 20 s run each.
-    """
-
-    duration_s: float = 30.0
-    push_time_s: float = 5.0
-    push_impulses_ns: list[float] = field(default_factory=lambda: [20.0, -20.0, 40.0, -40.0])
-
-    def __post_init__(self):
-        check_float("final_eval.duration_s", self.duration_s, 0.0, lo_open=True)
-        check_float("final_eval.push_time_s", self.push_time_s, 0.0)
-        for k, impulse in enumerate(self.push_impulses_ns):
-            check_float(f"final_eval.push_impulses_ns[{k}]", impulse)
-
-
-@dataclass
 class TrainRunConfig:
     """``experiments/train.py``: learn the feedback gains with the CPG-actor-critic."""
 
@@ -116,7 +96,7 @@ class TrainRunConfig:
     criterion: WalkCriterion = field(default_factory=WalkCriterion)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     video: VideoConfig = field(default_factory=VideoConfig)
-    final_eval: FinalEvalConfig = field(default_factory=FinalEvalConfig)
+    evaluation: EvalConfig = field(default_factory=EvalConfig)
     seed: int = 0
     resume: bool = False
     torch_threads: int = 1
@@ -134,6 +114,7 @@ class CMAESRunConfig:
     actor: ActorConfig = field(default_factory=ActorConfig)
     cmaes: CMAESConfig = field(default_factory=CMAESConfig)
     criterion: WalkCriterion = field(default_factory=WalkCriterion)
+    evaluation: EvalConfig = field(default_factory=EvalConfig)
     video: VideoConfig = field(default_factory=lambda: VideoConfig(enabled=False))
     seed: int = 0
     torch_threads: int = 1
@@ -150,6 +131,7 @@ class PPORunConfig:
     cpg: CPGConfig = field(default_factory=CPGConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     criterion: WalkCriterion = field(default_factory=WalkCriterion)
+    evaluation: EvalConfig = field(default_factory=EvalConfig)
     seed: int = 0
     torch_threads: int = 1
 

@@ -53,42 +53,49 @@ def touchdown_indices(contact: np.ndarray) -> np.ndarray:
 def gait_metrics(
     t, hip_x, hip_z, theta, contact, fell: bool, window_s: float | None = None
 ) -> dict:
-    """Gait measures of one trajectory.
+    """Gait measures of one trajectory, every one over the same final window.
 
     Args:
-        t: ``(T,)`` times (s); hip_x, hip_z: ``(T,)`` (m); theta: ``(T, 4)`` angles from
-            vertical (thigh_r, thigh_l, shank_r, shank_l); contact: ``(T, 2)``;
+        t: ``(T,)`` times (s); hip_x: ``(T,)`` (m); hip_z: ``(T,)`` the hip's height above
+            the ground (m); theta: ``(T, 4)`` angles from vertical (thigh_r, thigh_l,
+            shank_r, shank_l); contact: ``(T, 2)``;
         fell: whether the episode ended by a fall (or a blow-up).
-        window_s: the final window for speed, strides and heights (default: the second
-            half of the run).
+        window_s: the final window for speed, strides, heights and touchdowns (default:
+            the second half of the run).
 
     Returns:
-        dict with fell, time_survived_s, distance_m, mean_speed_mps, stride_period_s,
-        stride_length_m, duty_factor, hip_height_min_m, hip_height_max_m,
-        max_abs_thigh_rad, touchdowns_r, touchdowns_l (in the window).
+        dict with fell, time_survived_s, distance_m (the whole run), window_s, and over
+        the window: mean_speed_mps, stride_period_s, stride_length_m, duty_factor,
+        hip_height_min_m, hip_height_max_m, touchdowns_r, touchdowns_l; and
+        max_abs_thigh_rad over the whole run. A run that fell has no gait: its window
+        measures are None.
     """
     t = np.asarray(t, dtype=float)
     hip_x = np.asarray(hip_x, dtype=float)
     hip_z = np.asarray(hip_z, dtype=float)
     theta = np.asarray(theta, dtype=float).reshape(len(t), 4)
     contact = np.asarray(contact, dtype=float).reshape(len(t), 2)
-    nan = float("nan")
-    if window_s is None:
-        t0 = t[-1] / 2
-    else:
-        t0 = max(t[-1] - window_s, t[0])
-    w = t >= t0
-    span = t[w][-1] - t[w][0] if w.sum() > 1 else 0.0
+    t0 = t[-1] / 2 if window_s is None else max(t[-1] - window_s, t[0])
+    window = t[-1] - t0
     out = {
         "fell": bool(fell),
         "time_survived_s": float(t[-1]),
         "distance_m": float(hip_x[-1] - hip_x[0]),
-        "mean_speed_mps": float((hip_x[w][-1] - hip_x[w][0]) / span) if span > 0 else nan,
-        "hip_height_min_m": float(hip_z[w].min()),
-        "hip_height_max_m": float(hip_z[w].max()),
         "max_abs_thigh_rad": float(np.abs(theta[:, :2]).max()),
-        "duty_factor": float(contact[w].mean()),
+        "window_s": float(window),
     }
+    keys = ("mean_speed_mps", "stride_period_s", "stride_length_m", "duty_factor",
+            "hip_height_min_m", "hip_height_max_m", "touchdowns_r", "touchdowns_l")  # fmt: skip
+    if fell:
+        return {**out, **dict.fromkeys(keys)}
+    w = t >= t0
+    span = t[w][-1] - t[w][0] if w.sum() > 1 else 0.0
+    out.update(
+        mean_speed_mps=float((hip_x[w][-1] - hip_x[w][0]) / span) if span > 0 else None,
+        hip_height_min_m=float(hip_z[w].min()),
+        hip_height_max_m=float(hip_z[w].max()),
+        duty_factor=float(contact[w].mean()),
+    )
     periods, lengths = [], []
     for leg, name in ((0, "r"), (1, "l")):
         td = touchdown_indices(contact[:, leg])
@@ -97,8 +104,8 @@ def gait_metrics(
         if len(td) > 1:
             periods.append(np.diff(t[td]))
             lengths.append(np.diff(hip_x[td]))
-    out["stride_period_s"] = float(np.concatenate(periods).mean()) if periods else nan
-    out["stride_length_m"] = float(np.concatenate(lengths).mean()) if lengths else nan
+    out["stride_period_s"] = float(np.concatenate(periods).mean()) if periods else None
+    out["stride_length_m"] = float(np.concatenate(lengths).mean()) if lengths else None
     return out
 
 
@@ -106,14 +113,15 @@ def walks(metrics: dict, criterion: WalkCriterion | None = None) -> tuple[bool, 
     """Apply the walk criterion to metrics from :func:`gait_metrics` (computed with
     ``window_s = criterion.window_s``). Returns ``(passed, reasons it failed)``."""
     c = criterion or WalkCriterion()
-    why = []
     if metrics["fell"]:
-        why.append(f"fell at {metrics['time_survived_s']:.2f} s")
+        return False, [f"fell at {metrics['time_survived_s']:.2f} s"]
+    why = []
     if metrics["time_survived_s"] < c.duration_s - 1e-6:
         why.append(f"ran {metrics['time_survived_s']:.2f} s of {c.duration_s} s")
     v = metrics["mean_speed_mps"]
-    if not (c.min_speed <= v <= c.max_speed):
-        why.append(f"speed {v:.3f} m/s outside [{c.min_speed}, {c.max_speed}]")
+    if v is None or not (c.min_speed <= v <= c.max_speed):
+        why.append(f"speed {v if v is None else round(v, 3)} m/s outside "
+                   f"[{c.min_speed}, {c.max_speed}]")  # fmt: skip
     if metrics["max_abs_thigh_rad"] > c.max_thigh_rad:
         why.append(
             f"a thigh reached {math.degrees(metrics['max_abs_thigh_rad']):.0f} deg from vertical"
@@ -121,5 +129,6 @@ def walks(metrics: dict, criterion: WalkCriterion | None = None) -> tuple[bool, 
     for side in ("r", "l"):
         n = metrics[f"touchdowns_{side}"]
         if n < c.min_touchdowns:
-            why.append(f"{n} touchdowns of the {side} foot in the last {c.window_s} s")
+            why.append(f"{n} touchdowns of the {side} foot in the last "
+                       f"{metrics['window_s']:g} s")  # fmt: skip
     return (not why), why

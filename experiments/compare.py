@@ -61,7 +61,7 @@ def read_run(run: Path) -> dict:
         "episodes_to_walk": to_walk,
         "sim_s_to_walk": None if first is None else float(sim[first]),
         "wall_s_to_walk": None if first is None else float(wall[first]),
-        "final_distance_20s_m": summary.get("eval_distance_m"),
+        "final_distance_20s_m": (summary.get("final") or {}).get("walk_distance_m"),
     }  # fmt: skip
 
 

@@ -53,16 +53,14 @@ def read_run(run: Path) -> dict:
 def main(argv: list[str]) -> None:
     runs = [read_run(r) for a in argv for r in runs_in(Path(a))]
     print(
-        "| run | seed | episodes | episodes to walk | wall s to walk | sim s to walk | final gains | speed 30 s | pushes survived |"
+        "| run | seed | episodes | episodes to walk | wall s to walk | sim s to walk | final gains | final speed | largest push survived (fwd / back, N s) |"
     )
     print("|---|---|---|---|---|---|---|---|---|")
     for r in runs:
-        s = r["summary"]
-        pushes = s.get("pushes", {})
-        survived = ", ".join(k for k, v in pushes.items() if v["survived"]) or (
-            "none" if pushes else ""
-        )
-        speed = s.get("speed_30s_mps")
+        final = r["summary"].get("final") or {}
+        survived = (f"{final.get('largest_push_forward_ns')} / {final.get('largest_push_backward_ns')}"
+                    if final else "")  # fmt: skip
+        speed = final.get("speed_mps")
         print(f"| {r['run']} | {r['seed']} | {r['episodes']}{'' if r['done'] else ' (running)'} | "
               f"{r['episodes_to_walk'] or 'not yet' if not r['done'] else r['episodes_to_walk'] or 'no'} | "
               f"{r['wall_s_to_walk']} | {r['sim_s_to_walk']} | {r['gains']} | "

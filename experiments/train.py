@@ -54,8 +54,8 @@ from cpgrl import checkpoint  # noqa: E402
 from cpgrl.algos.cpg_actor_critic import build, train  # noqa: E402
 from cpgrl.config import TrainRunConfig, WalkRunConfig  # noqa: E402
 from cpgrl.cpg.feedback import ActorConfig, FeedbackActor  # noqa: E402
-from cpgrl.envs.perturbations import push  # noqa: E402
-from cpgrl.evaluate import evaluate_walk, rollout_controller, trajectory_metrics  # noqa: E402
+from cpgrl.evaluate import evaluate_controller  # noqa: E402
+from cpgrl.evaluate import summary as eval_summary  # noqa: E402
 from cpgrl.viz.curves import learning_curves, read_episodes  # noqa: E402
 
 log = logging.getLogger("train")
@@ -127,24 +127,10 @@ def main(dcfg: DictConfig) -> None:
         raise SystemExit(f"train.py: {err}") from None
 
 
-def final_evaluation(cfg: TrainRunConfig, actor: FeedbackActor) -> dict:
-    """The learned gait: speed over a long run and survival of hip pushes."""
-    env = dataclasses.replace(cfg.env, init_noise=0.0)
-    long = trajectory_metrics(
-        rollout_controller(env, cfg.cpg, actor, cfg.final_eval.duration_s), cfg.criterion
-    )
-    pushes = {}
-    for impulse in cfg.final_eval.push_impulses_ns:
-        kick = push(impulse, cfg.final_eval.push_time_s)
-        pushed = dataclasses.replace(env, perturbations=[*env.perturbations, kick])
-        m = evaluate_walk(pushed, cfg.cpg, actor, cfg.criterion)
-        pushes[f"{impulse:+g}Ns"] = {"survived": not m["fell"], "time_s": m["time_survived_s"]}
-    return {
-        f"speed_{cfg.final_eval.duration_s:g}s_mps": long["mean_speed_mps"],
-        f"fell_{cfg.final_eval.duration_s:g}s": long["fell"],
-        "stride_period_s": long["stride_period_s"],
-        "pushes": pushes,
-    }
+def final_evaluation(cfg: TrainRunConfig, gains: list[float]) -> dict:
+    """The evaluation protocol (cpgrl.evaluate) on one controller: its flat numbers."""
+    actor = FeedbackActor(ActorConfig(gains=gains))
+    return eval_summary(evaluate_controller(cfg.env, cfg.cpg, actor, cfg.evaluation, cfg.criterion))
 
 
 def run(dcfg: DictConfig) -> None:
@@ -204,14 +190,11 @@ def run(dcfg: DictConfig) -> None:
     learned.mkdir(exist_ok=True)
     walk_cfg = WalkRunConfig(env=cfg.env, cpg=cfg.cpg, actor=ActorConfig(gains=result["final_gains"]),
                              criterion=cfg.criterion, video=cfg.video, seed=cfg.seed)  # fmt: skip
-    walk = run_walk(walk_cfg, learned)
-    first = None
+    run_walk(walk_cfg, learned)
     if result["first_walk_gains"] is not None:  # the learning is not monotone: draw both
         (out / "first_walk").mkdir(exist_ok=True)
-        first_cfg = dataclasses.replace(
-            walk_cfg, actor=ActorConfig(gains=result["first_walk_gains"])
-        )
-        first = run_walk(first_cfg, out / "first_walk")
+        run_walk(dataclasses.replace(walk_cfg, actor=ActorConfig(gains=result["first_walk_gains"])),
+                 out / "first_walk")  # fmt: skip
     summary = {
         "method": METHOD,
         "walked": result["walked"],
@@ -221,11 +204,11 @@ def run(dcfg: DictConfig) -> None:
         "first_walk_gains": None
         if result["first_walk_gains"] is None
         else [round(g, 5) for g in result["first_walk_gains"]],
-        "final_walks": walk["walks"],
-        "first_walk_speed_mps": None if first is None else first["mean_speed_mps"],
-        "eval_distance_m": walk["distance_m"],
-        "eval_speed_mps": walk["mean_speed_mps"],
-        **final_evaluation(cfg, state.actor),
+        # the evaluation protocol (cpgrl.evaluate) on each controller
+        "final": final_evaluation(cfg, result["final_gains"]),
+        "first_walk": None
+        if result["first_walk_gains"] is None
+        else final_evaluation(cfg, result["first_walk_gains"]),
         "seed": cfg.seed,
         "wall_s": round(time.perf_counter() - t_start, 1),
         "run_dir": str(out),

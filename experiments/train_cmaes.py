@@ -27,7 +27,9 @@ from walk import run_walk  # noqa: E402
 
 from cpgrl.baselines.cmaes import run_cmaes  # noqa: E402
 from cpgrl.config import CMAESRunConfig, WalkRunConfig  # noqa: E402
-from cpgrl.cpg.feedback import ActorConfig  # noqa: E402
+from cpgrl.cpg.feedback import ActorConfig, FeedbackActor  # noqa: E402
+from cpgrl.evaluate import evaluate_controller  # noqa: E402
+from cpgrl.evaluate import summary as eval_summary  # noqa: E402
 
 COLUMNS = ["episode", "return", "distance_m", "episode_length_s", *[f"a{i}" for i in range(1, 9)],
            "eval_walks", "eval_distance_m", "eval_speed_mps", "eval_time_s", "wall_s"]  # fmt: skip
@@ -64,11 +66,14 @@ def run(dcfg: DictConfig) -> None:
     torch.save(result["state"], out / "checkpoint.pt")  # the CMA-ES object itself (pickled)
     learned = out / "learned"
     learned.mkdir(exist_ok=True)
-    walk = run_walk(WalkRunConfig(env=cfg.env, cpg=cfg.cpg, actor=ActorConfig(gains=result["final_gains"]),
-                                  criterion=cfg.criterion, video=cfg.video, seed=cfg.seed), learned)  # fmt: skip
+    final = ActorConfig(gains=result["final_gains"])
+    run_walk(WalkRunConfig(env=cfg.env, cpg=cfg.cpg, actor=final, criterion=cfg.criterion,
+                           video=cfg.video, seed=cfg.seed), learned)  # fmt: skip
+    evaluation = evaluate_controller(cfg.env, cfg.cpg, FeedbackActor(final), cfg.evaluation,
+                                     cfg.criterion)  # fmt: skip
     summary = {"method": "cmaes", "walked": result["walked"], "episodes_to_walk": result["episodes_to_walk"],
                "episodes": result["episodes"], "final_gains": [round(g, 5) for g in result["final_gains"]],
-               "final_walks": walk["walks"], "eval_distance_m": walk["distance_m"], "eval_speed_mps": walk["mean_speed_mps"], "seed": cfg.seed,
+               "final": eval_summary(evaluation), "seed": cfg.seed,
                "wall_s": round(time.perf_counter() - t0, 1), "run_dir": str(out)}  # fmt: skip
     finish(out, summary)
 

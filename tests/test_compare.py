@@ -25,7 +25,9 @@ def episodic_run(folder: Path, method: str, walk_at: int | None, n: int = 10, le
                     "eval_walks": "True" if e == walk_at else "",
                 }
             )
-    (folder / "summary.json").write_text(json.dumps({"method": method, "eval_distance_m": 10.0}))
+    (folder / "summary.json").write_text(
+        json.dumps({"method": method, "final": {"walk_distance_m": 10.0}})
+    )
 
 
 def ppo_run(folder: Path, walk_batch: int | None):

@@ -78,3 +78,17 @@ def test_bad_input_names_the_problem():
         ActorConfig(preset="tagga")
     with pytest.raises(ValueError, match=r"sensors \(\.\.\., 8\)"):
         FeedbackActor()(torch.zeros(7), torch.zeros(12))
+
+
+def test_the_actor_is_bitwise_the_same_at_any_batch_size():
+    """A batch of rollouts (the push runs of the evaluation) must act exactly as the same
+    rollouts one by one: every row's float32 arithmetic is the same at any batch size."""
+    actor = FeedbackActor(ActorConfig(preset="random_small", seed=4, learn_w_act=True))
+    with torch.no_grad():
+        actor.w_act.copy_(torch.randn(12, 12) * 0.1)
+    g = torch.Generator().manual_seed(0)
+    s, y = torch.randn(37, 8, generator=g) * 3, torch.randn(37, 12, generator=g).abs()
+    batched = actor(s, y)
+    for i in range(37):
+        assert torch.equal(actor(s[i], y[i]), batched[i])
+        assert torch.equal(actor(s[i : i + 1], y[i : i + 1])[0], batched[i])

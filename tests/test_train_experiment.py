@@ -12,8 +12,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["algo.episodes=4", "algo.eval_every=2", "algo.checkpoint_every=2", "env.episode_s=0.5",
-        "critic=ngnet_reduced", "video.enabled=false", "final_eval.duration_s=1",
-        "final_eval.push_impulses_ns=[20]", "criterion.duration_s=1", "criterion.window_s=0.5"]  # fmt: skip
+        "critic=ngnet_reduced", "video.enabled=false", "evaluation.long_s=1",
+        "evaluation.push_impulses_ns=[20]", "criterion.duration_s=1", "criterion.window_s=0.5"]  # fmt: skip
 
 
 def train(args, timeout=300):
@@ -38,7 +38,7 @@ def test_train_writes_run_folder_and_resumes(tmp_path):
 
     json.loads((tmp_path / "summary.json").read_text(), parse_constant=no_nan)
     json.loads((tmp_path / "learned" / "metrics.json").read_text(), parse_constant=no_nan)
-    assert summary["stride_period_s"] is None  # the tiny run's gait has no strides: null
+    assert summary["final"]["stride_period_s"] is None  # the tiny run's gait has no strides: null
     for name in (
         "config.yaml",
         "episodes.csv",
@@ -204,12 +204,12 @@ def test_bad_values_are_refused_before_any_work(tmp_path, override, key):
 def test_from_taga_gains_the_first_walk_test_passes(tmp_path):
     """Taga's gains walk: the first walk test passes and first_walk/ is drawn."""
     args = ["actor.preset=taga", "algo.episodes=2", "algo.eval_every=1", "env.episode_s=0.5",
-            "critic=ngnet_reduced", "video.enabled=false", "final_eval.duration_s=1",
-            "final_eval.push_impulses_ns=[20]", "criterion.duration_s=3", "criterion.window_s=2",
+            "critic=ngnet_reduced", "video.enabled=false", "evaluation.long_s=20",
+            "evaluation.push_impulses_ns=[20]", "criterion.duration_s=3", "criterion.window_s=2",
             "criterion.min_touchdowns=1", f"hydra.run.dir={tmp_path}"]  # fmt: skip
     proc = train(args)
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert summary["walked"] and summary["episodes_to_walk"] == 1
-    assert 1.2 < summary["first_walk_speed_mps"] < 1.45
+    assert 1.2 < summary["first_walk"]["speed_mps"] < 1.45
     assert (tmp_path / "first_walk" / "gait.png").stat().st_size > 0

@@ -101,7 +101,7 @@ class FeedbackActor(nn.Module):
                 f"{tuple(sensors.shape)} and {tuple(y.shape)}"
             )
         feed = matsuoka.structured_feedback(sensors, self.gains, self.basis)
-        return feed + y @ self.w_act.T
+        return feed + matsuoka.batch_invariant_matvec(self.w_act, y)
 
     @torch.no_grad()
     def clip_(self) -> None:

@@ -146,5 +146,16 @@ def feedback_matrix(gains, basis):
 
 
 def structured_feedback(s, gains, basis=FEEDBACK_BASIS):
-    """Taga's structured feedback ``Feed(S; a)``, ``(..., 12)``, from sensors ``(..., 8)``."""
-    return s @ feedback_matrix(gains, basis).T
+    """Taga's structured feedback ``Feed(S; a)``, ``(..., 12)``, from sensors ``(..., 8)``.
+
+    Written as a product and a sum over the last axis, not ``s @ A.T``: a matrix product
+    rounds differently with the batch size (BLAS picks its kernel by shape), so a
+    controller would act differently in a batch of rollouts than alone; this form gives
+    every row the same float32 arithmetic at any batch size."""
+    return batch_invariant_matvec(feedback_matrix(gains, basis), s)
+
+
+def batch_invariant_matvec(a, x):
+    """``x @ a.T`` over the leading dimensions of ``x``, with the same rounding for every
+    row whatever the batch size (see :func:`structured_feedback`)."""
+    return (x[..., None, :] * a).sum(-1)

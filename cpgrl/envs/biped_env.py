@@ -174,8 +174,7 @@ class TagaBipedEnv(EnvBase):
         if self.physics.n != self.n_envs:
             raise ValueError(f"the physics has {self.physics.n} sub-envs, the batch {self.n_envs}")
         self.physics.set_blowup_limits(c.blowup_velocity, c.blowup_height)
-        self._push = perturbations.push_schedule(c.perturbations, self.n_envs)
-        self._loads = [p for p in c.perturbations if p.kind == "load"]
+        self.set_perturbations([list(c.perturbations)] * self.n_envs)
         self._steps = np.zeros(self.n_envs, dtype=np.int64)
         self._dead = np.zeros(self.n_envs, dtype=bool)  # blown up, waiting for a reset
         self._rng = np.random.default_rng(seed)
@@ -235,12 +234,23 @@ class TagaBipedEnv(EnvBase):
         held (the virtual system integrates its CPG)."""
         return np.broadcast_to(action, (self.config.n_substeps, *action.shape)), None
 
+    def set_perturbations(self, per_env: list[list[Perturbation]]) -> None:
+        """Give each sub-env its own perturbations (in place of ``config.perturbations``,
+        which every sub-env gets otherwise): one batched rollout can then try several
+        pushes at once. Loads and drive changes act from the next interval due."""
+        if len(per_env) != self.n_envs:
+            raise ValueError(f"set_perturbations needs {self.n_envs} lists, got {len(per_env)}")
+        self._perturbations = [list(ps) for ps in per_env]
+        self._push = perturbations.push_schedule(self._perturbations)
+        self._loads = perturbations.schedule(self._perturbations, "load")
+
     def _begin_interval_due(self, t0: np.ndarray, stepping: np.ndarray) -> None:
         """Perturbations that act from this interval on (a subclass adds its own)."""
-        for p in self._loads:
-            hit = perturbations.due(p, t0, self.config.control_dt) & stepping
-            if hit.any():
-                self.physics.set_hip_mass(np.flatnonzero(hit), body.HIP_MASS + p.value)
+        if self._loads is not None:
+            times, values = self._loads
+            hit = perturbations.due(times, t0, self.config.control_dt) & stepping[:, None]
+            for i, j in zip(*np.nonzero(hit)):
+                self.physics.set_hip_mass([i], body.HIP_MASS + values[i, j])
 
     def _reset_internal(self, idx: np.ndarray) -> None:
         """Reset the internal state of envs ``idx`` (the virtual system's CPG)."""
@@ -289,7 +299,7 @@ class TagaBipedEnv(EnvBase):
         starts = [self._initial_state() for _ in idx]
         q = np.array([s[0] for s in starts]).reshape(len(idx), 6)
         dq = np.array([s[1] for s in starts]).reshape(len(idx), 6)
-        if self._loads:
+        if self._loads is not None:
             self.physics.set_hip_mass(idx, body.HIP_MASS)
         valid = self.physics.reset(idx, q, dq)
         if not valid.all():

@@ -52,17 +52,45 @@ def push(impulse_ns: float, time_s: float = 5.0, duration_s: float = 0.1) -> Per
     return Perturbation("push", time_s, impulse_ns, duration_s)
 
 
-def push_schedule(perturbations: list[Perturbation], n: int) -> PushSchedule | None:
-    """The pushes as the physics seam takes them (the same for every sub-env), or None."""
-    pushes = [p for p in perturbations if p.kind == "push"]
-    if not pushes:
+def push_schedule(per_env: list[list[Perturbation]]) -> PushSchedule | None:
+    """The pushes of each sub-env (``per_env[i]``) as the physics seam takes them, padded
+    with pushes that never act; None when there is none."""
+    pushes = [[p for p in ps if p.kind == "push"] for ps in per_env]
+    width = max((len(ps) for ps in pushes), default=0)
+    if width == 0:
         return None
-    row = lambda f: np.tile(np.array([f(p) for p in pushes], dtype=np.float64), (n, 1))  # noqa: E731
-    return PushSchedule(start=row(lambda p: p.time_s), duration=row(lambda p: p.duration_s),
-                        force=row(lambda p: p.value / p.duration_s))  # fmt: skip
+    n = len(per_env)
+    start = np.full((n, width), np.inf)
+    duration = np.ones((n, width))
+    force = np.zeros((n, width))
+    for i, ps in enumerate(pushes):
+        for j, p in enumerate(ps):
+            start[i, j], duration[i, j], force[i, j] = (
+                p.time_s,
+                p.duration_s,
+                p.value / p.duration_s,
+            )
+    return PushSchedule(start=start, duration=duration, force=force)
 
 
-def due(p: Perturbation, t0: np.ndarray, span: float) -> np.ndarray:
-    """Sub-envs whose control interval starting at ``t0`` ``(n,)`` (of length ``span``)
-    is the first to start at or after ``p.time_s``: where a load or a drive change acts."""
-    return (p.time_s <= t0 + 1e-9) & (p.time_s > t0 - span + 1e-9)
+def schedule(per_env: list[list[Perturbation]], kind: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(times, values)`` ``(n, K)`` of each sub-env's ``kind`` perturbations (padded
+    with times that never come), or None when there is none."""
+    rows = [[p for p in ps if p.kind == kind] for ps in per_env]
+    width = max((len(r) for r in rows), default=0)
+    if width == 0:
+        return None
+    times = np.full((len(rows), width), np.inf)
+    values = np.zeros((len(rows), width))
+    for i, r in enumerate(rows):
+        for j, p in enumerate(r):
+            times[i, j], values[i, j] = p.time_s, p.value
+    return times, values
+
+
+def due(times: np.ndarray, t0: np.ndarray, span: float) -> np.ndarray:
+    """``(n, K)``: which perturbations act from the control interval that starts at the
+    sub-env's time ``t0`` ``(n,)`` (the first interval that starts at or after each
+    perturbation's time; interval length ``span``)."""
+    t0 = np.asarray(t0, dtype=np.float64)[:, None]
+    return (times <= t0 + 1e-9) & (times > t0 - span + 1e-9)

@@ -84,7 +84,6 @@ class VirtualBipedEnv(TagaBipedEnv):
         self._v = np.zeros((n, matsuoka.N_NEURONS))
         self._tau_seq = np.zeros((config.n_substeps, n, 6))
         self._uv_prev = (np.zeros_like(self._u), np.zeros_like(self._v))
-        self._drives = [p for p in config.perturbations if p.kind == "u0"]
         super().__init__(config, batch_size=batch_size, seed=seed, device=device, physics=physics)
 
     def _make_action_spec(self):
@@ -103,11 +102,17 @@ class VirtualBipedEnv(TagaBipedEnv):
             "torques": Unbounded(shape=(*bs, 6)),
         }
 
+    def set_perturbations(self, per_env) -> None:
+        super().set_perturbations(per_env)
+        self._drives = perturbations.schedule(self._perturbations, "u0")
+
     def _begin_interval_due(self, t0, stepping):
         super()._begin_interval_due(t0, stepping)
-        for p in self._drives:
-            hit = perturbations.due(p, t0, self.config.control_dt) & stepping
-            self._u0[hit] = p.value
+        if self._drives is not None:
+            times, values = self._drives
+            hit = perturbations.due(times, t0, self.config.control_dt) & stepping[:, None]
+            for i, j in zip(*np.nonzero(hit)):
+                self._u0[i] = values[i, j]
 
     def _interval_torques(self, action, alive):
         # The CPG does not see the body inside an interval (u is held), so its whole
