@@ -24,6 +24,7 @@ from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs.virtual import VirtualEnvConfig
 from cpgrl.evaluate import EvalConfig
 from cpgrl.gait import WalkCriterion
+from cpgrl.robustness import BatteryConfig
 from cpgrl.validation import check_choice, check_float, check_int
 
 
@@ -139,10 +140,35 @@ class PPORunConfig:
         check_run(self)
 
 
+@dataclass
+class RobustnessRunConfig:
+    """``experiments/robustness.py``: the robustness battery on one controller.
+
+    Args:
+        actor: the controller's gains (ignored with ``from_run``).
+        from_run: a run folder: its controller (``controller``) and its env and CPG.
+        controller: ``"result"``, ``"final"`` or ``"first_walk"``.
+    """
+
+    env: VirtualEnvConfig = field(default_factory=VirtualEnvConfig)
+    cpg: CPGConfig = field(default_factory=CPGConfig)
+    actor: ActorConfig = field(default_factory=lambda: ActorConfig(preset="taga"))
+    criterion: WalkCriterion = field(default_factory=WalkCriterion)
+    battery: BatteryConfig = field(default_factory=BatteryConfig)
+    from_run: str | None = None
+    controller: str = "result"
+    seed: int = 0
+
+    def __post_init__(self):
+        check_choice("controller", self.controller, ("result", "final", "first_walk"))
+        check_run(self)
+
+
 def check_run(cfg) -> None:
     """What every recipe's config must satisfy beyond its parts' own checks."""
     check_int("seed", cfg.seed, 0)
-    check_int("torch_threads", cfg.torch_threads, 1, 256)
+    if hasattr(cfg, "torch_threads"):
+        check_int("torch_threads", cfg.torch_threads, 1, 256)
     if hasattr(cfg, "cpg") and hasattr(cfg, "env"):
         cfg.cpg.check_step(cfg.env.physics.dt)
 
@@ -154,6 +180,7 @@ def register_configs() -> ConfigStore:
     cs.store(name="train_schema", node=TrainRunConfig)
     cs.store(name="cmaes_schema", node=CMAESRunConfig)
     cs.store(name="ppo_schema", node=PPORunConfig)
+    cs.store(name="robustness_schema", node=RobustnessRunConfig)
     return cs
 
 

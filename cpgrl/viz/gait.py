@@ -42,7 +42,10 @@ def stick_figure(traj: dict, path: str | Path, every_s: float = 0.1, title: str 
             zs = [pts["hip"][i, 1], pts[f"knee_{side}"][i, 1], pts[f"foot_{side}"][i, 1]]
             ax.plot(xs, zs, color=color, lw=0.8, alpha=0.8)
     ax.plot(traj["hip_pos"][:, 0], traj["hip_pos"][:, 1], color="k", lw=0.6)
-    ax.axhline(0.0, color="tab:green", lw=1.0)
+    if "ground_x" in traj:  # the terrain's profile (flat: z = 0)
+        ax.plot(traj["ground_x"], traj["ground_z"], color="tab:green", lw=1.0)
+    else:
+        ax.axhline(0.0, color="tab:green", lw=1.0)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("z (m)")
