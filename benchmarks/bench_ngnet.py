@@ -81,8 +81,7 @@ def time_updates(dim: int, solver: str, units: int = 100, n: int = 200, warm: in
     net = NGnet(dim, 1, cfg)
     xs = torch.randn(units, dim, generator=g, dtype=torch.float64)
     for i in range(units):  # 100 live units spread over the input
-        online_em._produce(net, xs[i], xs[i, :1].sin(), 0.01)
-    online_em._derive(net)
+        online_em.add_unit(net, xs[i], xs[i, :1].sin(), 0.01)
 
     def rate(k):
         x = torch.randn(k, dim, generator=g, dtype=torch.float64)

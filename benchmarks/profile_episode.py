@@ -29,9 +29,9 @@ from cpgrl.algos.critics import CriticConfig, NGnetCritic
 from cpgrl.cpg.feedback import ActorConfig
 from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs.biped_env import TagaBipedEnv
-from cpgrl.envs.physics.bullet import BipedClient
+from cpgrl.envs.physics.bullet import BulletPhysics
+from cpgrl.envs.physics.native import NativePhysics
 from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
-from cpgrl.ngnet import online_em
 
 TOTALS: dict[str, float] = defaultdict(float)
 
@@ -53,15 +53,14 @@ def timed(name: str, fn):
 
 def instrument() -> None:
     """Wrap the stages (module attributes, so every caller sees the timed version)."""
-    BipedClient.step = timed("physics_step", BipedClient.step)
-    BipedClient.refresh = timed("physics_refresh", BipedClient.refresh)
+    BulletPhysics.advance = timed("physics_advance", BulletPhysics.advance)
+    NativePhysics.advance = timed("physics_advance", NativePhysics.advance)
     VirtualBipedEnv._interval_torques = timed("cpg_interval", VirtualBipedEnv._interval_torques)
-    TagaBipedEnv._pack = timed("env_pack", TagaBipedEnv._pack)
+    TagaBipedEnv._pack_arrays = timed("env_pack", TagaBipedEnv._pack_arrays)
     TagaBipedEnv._check_action = timed("env_check_action", TagaBipedEnv._check_action)
-    TagaBipedEnv._step = timed("env_step_total", TagaBipedEnv._step)
-    VirtualBipedEnv.rollout = timed("rollout_total", VirtualBipedEnv.rollout)
+    TagaBipedEnv._step_arrays = timed("env_step_total", TagaBipedEnv._step_arrays)
+    VirtualBipedEnv.fast_rollout = timed("rollout_total", VirtualBipedEnv.fast_rollout)
     NGnetCritic.forward = timed("critic_forward", NGnetCritic.forward)
-    online_em.update = timed("critic_em_update", online_em.update)
     NGnetCritic.update = timed("critic_pass_total", NGnetCritic.update)
     cac.CPGActorLoss.forward = timed("actor_loss_forward", cac.CPGActorLoss.forward)
     cac._learn = timed("learn_total", cac._learn)
@@ -72,11 +71,17 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=6)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--cprofile", action="store_true")
+    ap.add_argument("--backend", default="bullet", choices=["bullet", "native"])
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     algo = cac.AlgoConfig(episodes=2, eval_every=10**12, eval_min_gap=10**12, noise_sigma=0.2)
     state = cac.build(
-        VirtualEnvConfig(), CPGConfig(), ActorConfig(preset="taga"), CriticConfig(), algo, seed=0
+        VirtualEnvConfig(backend=args.backend),
+        CPGConfig(),
+        ActorConfig(preset="taga"),
+        CriticConfig(),
+        algo,
+        seed=0,
     )
     cac.train(state, algo)  # warm-up: compiled kernels loaded, units produced
     instrument()
@@ -91,20 +96,20 @@ def main() -> None:
             per_episode.append({"wall": wall, **TOTALS})
     n = len(per_episode)
     mean = {k: 1e3 * sum(e.get(k, 0.0) for e in per_episode) / n for k in per_episode[0]}
-    physics = mean["physics_step"] + mean["physics_refresh"]
+    physics = mean["physics_advance"]
     inner = physics + mean["cpg_interval"] + mean["env_pack"] + mean["env_check_action"]
     rows = {
-        "physics: 3 PyBullet calls + the compiled body kernel per step": physics,
+        f"physics ({args.backend}): the seam's advance, one call per control interval": physics,
         "CPG: the compiled control-interval integration": mean["cpg_interval"],
         "env: output tensordict (_pack) and action check": mean["env_pack"]
         + mean["env_check_action"],
         "env: the rest of _step (loop, rewards, flags)": mean["env_step_total"] - inner,
-        "torchrl: EnvBase.step/rollout around _step, and the policy (actor + noise)": (
+        "rollout loop: the policy (actor + noise), buffers, the tensordict": (
             mean["rollout_total"] - mean["env_step_total"]
         ),
-        "critic: on-line EM updates": mean["critic_em_update"],
-        "critic: Q of the next input for the targets (forward)": mean["critic_pass_total"]
-        - mean["critic_em_update"],
+        "critic: its pass over the episode (targets and on-line EM, one compiled call)": mean[
+            "critic_pass_total"
+        ],
         "actor: loss (dQ/du, forward) + backward + optimiser step, metrics": mean["learn_total"]
         - mean["critic_pass_total"],
         "train loop, other": mean["wall"] - mean["rollout_total"] - mean["learn_total"],

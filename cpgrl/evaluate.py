@@ -91,14 +91,23 @@ def rollout_policy(env, policy, duration_s: float) -> list[dict[str, np.ndarray]
     (a fallen sub-env stops while the others go on: torchrl's partial steps), noise-free
     (TorchRL's deterministic exploration mode). Returns one :func:`trajectory_arrays`
     per sub-env."""
+    from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule
     from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from cpgrl.envs.biped_env import TagaBipedEnv
 
     base = getattr(env, "base_env", env)
     steps = int(np.ceil(duration_s / base.config.control_dt - 1e-9))
+    fast = (isinstance(env, TagaBipedEnv) and type(policy) is TensorDictModule
+            and not isinstance(policy, ProbabilisticTensorDictSequential))  # fmt: skip
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        start = env.reset()
-        td = env.rollout(steps, policy=policy, tensordict=start, auto_reset=False,
-                         break_when_any_done=False, break_when_all_done=True)  # fmt: skip
+        if fast:  # a CPG actor on the env itself: the same rollout, without torchrl's cost
+            td = env.fast_rollout(policy, steps, until="all")
+            start = td[..., 0]
+        else:
+            start = env.reset()
+            td = env.rollout(steps, policy=policy, tensordict=start, auto_reset=False,
+                             break_when_any_done=False, break_when_all_done=True)  # fmt: skip
     if not env.batch_size:
         return [trajectory_arrays(start, td)]
     trajs = []

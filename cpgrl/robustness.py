@@ -230,7 +230,7 @@ def headline(result: dict) -> dict:
     sweep = result["u0_sweep"]
     return {
         "pushes_survived_ns": [
-            -(result["largest_push_backward_ns"] or 0.0),
+            -result["largest_push_backward_ns"] if result["largest_push_backward_ns"] else 0.0,
             result["largest_push_forward_ns"] or 0.0,
         ],  # fmt: skip
         "slopes_survived_deg": band(result["slopes"]),

@@ -52,7 +52,7 @@ def run(dcfg: DictConfig) -> None:
     save_config(out, dcfg)
     actor = FeedbackActor(actor_cfg)
     result = run_battery(env, cpg, actor, cfg.battery, cfg.criterion)
-    gains = [round(float(g), 5) for g in actor.gains.detach()]
+    gains = [float(g) for g in actor.gains.detach()]  # exact: a replay must be the same controller
     head = {"controller": source, "gains": gains, "u0": cpg.u0, **headline(result),
             "wall_s": round(time.perf_counter() - t0, 1), "run_dir": str(out)}  # fmt: skip
     write_atomic(out / "robustness.json", dumps({**head, "trials": result}, indent=2))

@@ -200,10 +200,8 @@ def run(dcfg: DictConfig) -> None:
         "walked": result["walked"],
         "episodes_to_walk": result["episodes_to_walk"],
         "episodes": result["episodes"],
-        "final_gains": [round(g, 5) for g in result["final_gains"]],
-        "first_walk_gains": None
-        if result["first_walk_gains"] is None
-        else [round(g, 5) for g in result["first_walk_gains"]],
+        "final_gains": result["final_gains"],
+        "first_walk_gains": result["first_walk_gains"],  # full precision: a replay is exact
         # the evaluation protocol (cpgrl.evaluate) on each controller
         "final": final_evaluation(cfg, result["final_gains"]),
         "first_walk": None

@@ -72,7 +72,7 @@ def run(dcfg: DictConfig) -> None:
     evaluation = evaluate_controller(cfg.env, cfg.cpg, FeedbackActor(final), cfg.evaluation,
                                      cfg.criterion)  # fmt: skip
     summary = {"method": "cmaes", "walked": result["walked"], "episodes_to_walk": result["episodes_to_walk"],
-               "episodes": result["episodes"], "final_gains": [round(g, 5) for g in result["final_gains"]],
+               "episodes": result["episodes"], "final_gains": result["final_gains"],
                "final": eval_summary(evaluation), "seed": cfg.seed,
                "wall_s": round(time.perf_counter() - t0, 1), "run_dir": str(out)}  # fmt: skip
     finish(out, summary)

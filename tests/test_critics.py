@@ -10,7 +10,14 @@ import torch
 from tensordict import TensorDict
 
 from cpgrl.algos.cpg_actor_critic import AlgoConfig, build, exploration_policy
-from cpgrl.algos.critics import Critic, CriticConfig, NGnetCritic, features, make_critic
+from cpgrl.algos.critics import (
+    Critic,
+    CriticConfig,
+    NGnetCritic,
+    features,
+    make_critic,
+    nstep_target,
+)
 from cpgrl.cpg.feedback import ActorConfig
 from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs.virtual import VirtualEnvConfig
@@ -76,40 +83,53 @@ def test_action_gradient_is_in_the_envs_action_units():
                                torch.tensor(slopes).expand(4, 6))  # fmt: skip
 
 
-def record_targets(critic, monkeypatch):
-    seen = []
-
-    def update(x, y):  # the EM step replaced by a recorder: Q stays what it was
-        seen.append(float(y[0]))
-        return {"error": 0.0, "produced": 0, "deleted": 0}
-
-    monkeypatch.setattr(critic.net, "update", update)
-    return seen
+def test_nstep_targets_worked_by_hand():
+    """r = (1, 2, 3, 4), gamma = 0.5, n = 2, Q = 10: t = 0: 1 + 0.5 * 2 + 0.25 * 10 = 4.5;
+    t = 2, the window cut at the end: 3 + 0.5 * 4 + 0.25 * Q(after) = 7.5, or 5.0 when
+    the episode ended terminal; t = 3: 4 + 0.5 * 10 = 9.0 (or 4.0). The default 10-step
+    window of r = 1 with gamma = 0.9: (1 - 0.9^10) / 0.1 + 0.9^10 Q."""
+    r = torch.tensor([1.0, 2.0, 3.0, 4.0], dtype=torch.float64)
+    powers = 0.5 ** torch.arange(2, dtype=torch.float64)
+    q = torch.tensor(10.0, dtype=torch.float64)
+    assert [float(nstep_target(r, t, 2, 0.5, powers, q)) for t in range(4)] == [4.5, 6.0, 7.5, 9.0]
+    assert float(nstep_target(r, 2, 2, 0.5, powers, None)) == 5.0
+    assert float(nstep_target(r, 3, 2, 0.5, powers, None)) == 4.0
+    ones = torch.ones(15, dtype=torch.float64)
+    p10 = 0.9 ** torch.arange(10, dtype=torch.float64)
+    got = float(nstep_target(ones, 0, 10, 0.9, p10, torch.tensor(2.0, dtype=torch.float64)))
+    assert got == pytest.approx((1 - 0.9**10) / 0.1 + 0.9**10 * 2.0, rel=1e-14)
 
 
 @pytest.mark.parametrize("terminated", [False, True])
-def test_two_step_targets_worked_by_hand(monkeypatch, terminated):
-    """r = (1, 2, 3, 4), gamma = 0.5, n = 2, Q = 10 everywhere: t = 0: 1 + 0.5 * 2 + 0.25 * 10
-    = 4.5; t = 1: 6.0; t = 2: 3 + 0.5 * 4 + 0.25 Q(bootstrap) = 7.5 (or 5.0 when the
-    episode ended terminal); t = 3: 4 + 0.5 * 10 = 9.0 (or 4.0)."""
-    critic = linear_critic([0.0] * 6, bias=10.0)
-    seen = record_targets(critic, monkeypatch)
-    td = batch(4, reward=[1.0, 2.0, 3.0, 4.0], terminated=terminated)
-    critic.update(td, batch(1), gamma=0.5, nstep=2)
-    want = [4.5, 6.0, 5.0, 4.0] if terminated else [4.5, 6.0, 7.5, 9.0]
-    assert seen == pytest.approx(want, abs=1e-12)
+def test_the_compiled_pass_equals_the_step_by_step_reference(terminated):
+    """The critic's pass (one compiled call) against the same pass written out: for each
+    t, the target from nstep_target with the net's prediction just before, then
+    net.update; the nets end the same and report the same errors."""
+    import copy
 
-
-def test_the_default_ten_step_target_worked_by_hand(monkeypatch):
-    """r = 1 for 15 steps, gamma = 0.9, n = 10, Q = 2, not terminal: a full window gives
-    (1 - 0.9^10) / 0.1 + 0.9^10 * 2; the window shrinks to the k steps left at the end,
-    bootstrapped from Q of the step after the episode: (1 - 0.9^k) / 0.1 + 0.9^k * 2."""
-    critic = linear_critic([0.0] * 6, bias=2.0)
-    seen = record_targets(critic, monkeypatch)
-    critic.update(batch(15, reward=[1.0] * 15), batch(1), gamma=0.9, nstep=10)
-    k = [min(10, 15 - t) for t in range(15)]
-    want = [(1 - 0.9**n) / 0.1 + 0.9**n * 2.0 for n in k]
-    assert seen == pytest.approx(want, rel=1e-12)
+    g = torch.Generator().manual_seed(0)
+    td = batch(40, reward=torch.rand(40, generator=g).tolist(), terminated=terminated)
+    boot = batch(1, seed=5)
+    critic = NGnetCritic(CriticConfig(features=REDUCED_DELTA))
+    critic.update(batch(60, seed=3, reward=[0.5] * 60), None, gamma=0.9, nstep=10)  # some units
+    ref = copy.deepcopy(critic)
+    out = critic.update(td, boot, gamma=0.9, nstep=10)
+    z = ref.features(td).double()
+    z_last = None if terminated else ref.features(boot).double()
+    r = td["next", "reward"].double().reshape(-1)
+    powers = 0.9 ** torch.arange(10, dtype=torch.float64)
+    errs = []
+    for t in range(len(z)):
+        end = min(t + 10, len(z))
+        nxt = z[end] if end < len(z) else z_last
+        q = None if nxt is None else ref(nxt[None])[0, 0]
+        errs.append(
+            ref.net.update(z[t], nstep_target(r, t, 10, 0.9, powers, q).reshape(1))["error"]
+        )
+    assert out["td_error"] == pytest.approx(sum(errs) / len(errs), rel=1e-9)
+    for name, buf in critic.net.named_buffers():
+        torch.testing.assert_close(buf, dict(ref.net.named_buffers())[name], rtol=1e-9,
+                                   atol=1e-10, msg=name)  # fmt: skip
 
 
 def test_critic_td_error_falls_with_a_fixed_actor():

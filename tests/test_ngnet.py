@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -320,27 +321,25 @@ def _assert_bitwise(net, before):
         assert torch.equal(before[k], v), k
 
 
-@pytest.mark.parametrize("where", ["refactor", "derive"])
+@pytest.mark.parametrize("where", ["failed_status", "nonfinite_state"])
 def test_a_failed_update_is_rolled_back_bitwise(monkeypatch, where):
-    """An error part-way through a step (after the statistics were changed), or a
-    non-finite state left behind, restores every buffer, the sample count and eta
-    included."""
+    """A step that fails after changing the statistics (a factorisation that is not
+    positive definite), or that leaves a non-finite state, restores every buffer, the
+    sample count and eta included; a whole pass too."""
+    from cpgrl.ngnet import kernels
+
     net, x, y = trained(ridge_every=1)
     before = _buffers(net)
-    if where == "refactor":
+    real = kernels.em_step
 
-        def boom(*args, **kw):
-            raise torch.linalg.LinAlgError("injected")
+    def failing(*args):
+        real(*args)  # the state changes ...
+        if where == "failed_status":
+            return kernels.NOT_POSITIVE_DEFINITE  # ... then the step fails
+        args[22][:] = math.nan  # ... or leaves sigma2 non-finite
+        return kernels.OK
 
-        monkeypatch.setattr(online_em, "refactor", boom)
-    else:
-        real = online_em.kernels.derive
-
-        def poison(*args):
-            real(*args)
-            args[-2][:] = math.nan  # sigma2 of every unit
-
-        monkeypatch.setattr(online_em.kernels, "derive", poison)
+    monkeypatch.setattr(online_em.kernels, "em_step", failing)
     with pytest.raises(online_em.NGnetUpdateError, match="state is left unchanged"):
         net.update(x[0] + 0.01, y[0])
     _assert_bitwise(net, before)
@@ -350,6 +349,24 @@ def test_a_failed_update_is_rolled_back_bitwise(monkeypatch, where):
     monkeypatch.undo()
     net.update(x[0] + 0.01, y[0])  # and the net still learns
     assert int(net.t) == int(before["t"]) + 1
+
+
+def test_a_failed_pass_is_rolled_back_bitwise(monkeypatch):
+    """A whole critic pass is one transaction: a pass that leaves a state the check
+    refuses is undone, every buffer bitwise; an input that would overflow is refused
+    before the pass starts."""
+    net, x, y = trained(dim=3)
+    before = _buffers(net)
+    monkeypatch.setattr(online_em, "_state_ok", lambda net: False)
+    with pytest.raises(online_em.NGnetUpdateError, match="no longer finite"):
+        online_em.td_pass(net, x[:50], torch.ones(50, dtype=D64), None, 0.9, 10)
+    _assert_bitwise(net, before)
+    monkeypatch.undo()
+    with pytest.raises(ValueError, match="overflowing"):
+        online_em.td_pass(net, x[:50], torch.full((50,), 1e200, dtype=D64), None, 0.9, 10)
+    _assert_bitwise(net, before)
+    out = online_em.td_pass(net, x[:50], torch.ones(50, dtype=D64), None, 0.9, 10)
+    assert int(net.t) == int(before["t"]) + 50 and np.isfinite(out["errors"]).all()
 
 
 def test_a_sample_whose_square_overflows_is_refused():

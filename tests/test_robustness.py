@@ -75,5 +75,6 @@ def test_the_recipe_on_a_run_folder(tmp_path):
     assert head["gains"] == pytest.approx(summary["final_gains"], abs=1e-5)  # the run's own
     assert "final controller" in head["controller"]
     full = json.loads((tmp_path / "rob" / "robustness.json").read_text())
-    assert full["trials"]["slopes"]["+0"]["survived"]
+    # the same controller, exactly: the flat-ground trial is the run's own walk test
+    assert full["trials"]["slopes"]["+0"]["distance_m"] == summary["final"]["walk_distance_m"]
     assert (tmp_path / "rob" / "robustness.png").stat().st_size > 10_000

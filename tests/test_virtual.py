@@ -274,3 +274,35 @@ def test_the_env_sensors_are_tagas_sensor_vector():
     want = matsuoka.sensors(td["theta"], td["dtheta"], td["contact"])
     torch.testing.assert_close(td["sensors"], want)
     assert td["contact"].sum() > 0  # stance happened, so the gated entries were exercised
+
+
+def _same(a, b):
+    assert set(map(str, a.keys(True, True))) == set(map(str, b.keys(True, True)))
+    assert a.shape == b.shape
+    for k in a.keys(True, True):
+        assert torch.equal(a[k], b[k]), k
+
+
+@pytest.mark.parametrize("backend", ["bullet", "native"])
+def test_fast_rollout_is_torchrls_rollout(backend):
+    """The learner's fast rollout equals env.rollout to the bit: one env with the noisy
+    exploration policy until it falls or ends, and a batch of two (one falls at 0.27 s)
+    run until both are done, the fallen one frozen by partial steps."""
+    from cpgrl.algos.cpg_actor_critic import FlexorNoise, exploration_policy
+    from cpgrl.cpg.matsuoka import TAGA_GAINS
+
+    cfg = VirtualEnvConfig(episode_s=1.0, backend=backend)
+    for seed in (0, 1):
+        pols = [exploration_policy(FeedbackActor(TAGA), FlexorNoise(0.8, seed)) for _ in range(2)]
+        a, b = VirtualBipedEnv(cfg, seed=3), VirtualBipedEnv(cfg, seed=3)
+        with torch.no_grad():
+            _same(a.fast_rollout(pols[0], 100), b.rollout(100, policy=pols[1]))
+    actor = FeedbackActor(ActorConfig(gains=[0.3] * 8))
+    a, b = (VirtualBipedEnv(cfg, batch_size=(2,)) for _ in range(2))
+    pols = [exploration_policy(actor, FlexorNoise(1.5, 7)) for _ in range(2)]
+    with torch.no_grad():
+        fast = a.fast_rollout(pols[0], 100, until="all")
+        slow = b.rollout(100, policy=pols[1], break_when_any_done=False, break_when_all_done=True)
+    _same(fast, slow)
+    assert fast["next", "done"][:, -1].all() and not fast["next", "done"][:, 0].any()
+    del TAGA_GAINS

@@ -293,12 +293,12 @@ def train(
     while state.episode < algo.episodes:
         t0 = time.perf_counter()
         # --- phase 1: roll out episodes with the actor fixed, plus exploration noise
+        # (env.fast_rollout: torchrl's env.rollout to the bit, without its per-step cost)
         with torch.no_grad():
             if n_batch == 1:
-                episodes = [env.rollout(max_steps, policy=policy)]
+                episodes = [env.fast_rollout(policy, max_steps)]
             else:  # side by side; a finished sub-env waits (torchrl's partial steps)
-                tds = env.rollout(max_steps, policy=policy, break_when_any_done=False,
-                                  break_when_all_done=True)  # fmt: skip
+                tds = env.fast_rollout(policy, max_steps, until="all")
                 done = tds["next", "done"][..., 0]
                 ends = [int(torch.nonzero(d)[0]) + 1 if d.any() else len(d) for d in done]
                 episodes = [tds[j, :end] for j, end in enumerate(ends)]

@@ -30,6 +30,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import nn
 
+from cpgrl.ngnet import online_em
 from cpgrl.ngnet.model import NGnet, NGnetConfig
 from cpgrl.validation import check_choice
 
@@ -149,7 +150,8 @@ def nstep_target(r: torch.Tensor, t: int, nstep: int, gamma: float, powers: torc
     """``sum_{k<n} gamma^k r_{t+k} + gamma^n Q(z_{t+n})`` with the sum cut at the episode's
     end (then ``n`` is the steps left) and no bootstrap where ``q_next`` is None (a
     terminal end); ``powers`` is ``gamma ** arange(nstep)``. One-step (``nstep = 1``):
-    the paper's Sarsa target ``r_t + gamma Q(z_{t+1})`` (eq. 8)."""
+    the paper's Sarsa target ``r_t + gamma Q(z_{t+1})`` (eq. 8). The torch twin of the
+    target arithmetic inside ``cpgrl.ngnet.kernels.td_pass`` (the tests' reference)."""
     end = min(t + nstep, len(r))
     target = (powers[: end - t] * r[t:end]).sum()
     if q_next is not None:
@@ -210,7 +212,7 @@ class NGnetCritic(nn.Module):
                nstep: int = 1) -> dict:  # fmt: skip
         """On-line EM over one episode in time order towards the n-step target
         (:func:`nstep_target`), each target taken with the critic as it is just before
-        that step's update.
+        that step's update: one compiled pass (``online_em.td_pass``), all or nothing.
 
         Returns:
             ``td_error``: the mean of |target_t - Q(z_t)| just before each update (for
@@ -220,21 +222,11 @@ class NGnetCritic(nn.Module):
         terminal = bool(td["next", "terminated"][-1])  # no bootstrap past a terminal step
         z_last = None if bootstrap is None or terminal else self.features(bootstrap).double()
         r = td["next", "reward"].double().reshape(-1)
-        n_t = len(z)
-        powers = gamma ** torch.arange(nstep, dtype=r.dtype)
-        errs, produced, deleted = [], 0, 0
-        for t in range(n_t):
-            end = min(t + nstep, n_t)
-            nxt = z[end] if end < n_t else z_last
-            q_next = None if nxt is None else self(nxt[None])[0, 0]
-            target = nstep_target(r, t, nstep, gamma, powers, q_next)
-            d = self.net.update(z[t], target.reshape(1))
-            if d["error"] == d["error"]:  # NaN on the very first sample (no unit yet)
-                errs.append(d["error"])
-            produced += d["produced"]
-            deleted += d["deleted"]
-        return {"td_error": float(np.mean(errs)) if errs else float("nan"),
-                "units": self.net.n_units, "produced": produced, "deleted": deleted}  # fmt: skip
+        out = online_em.td_pass(self.net, z, r, z_last, gamma, nstep)
+        errs = out["errors"][np.isfinite(out["errors"])]  # NaN: the very first sample
+        return {"td_error": float(errs.mean()) if len(errs) else float("nan"),
+                "units": self.net.n_units, "produced": out["produced"],
+                "deleted": out["deleted"]}  # fmt: skip
 
     def value_module(self, out_key="state_action_value") -> TensorDictModule:
         """A TorchRL value module reading the raw keys and writing ``out_key``."""

@@ -317,15 +317,21 @@ class TagaBipedEnv(EnvBase):
         zeros = np.zeros(self.n_envs)
         no = np.zeros(self.n_envs, dtype=bool)
         terms = {t: zeros for t in self.config.reward.terms}
-        return self._pack(terms, zeros, no, no, no, reset=True)
+        return self._as_tensordict(*self._pack_arrays(terms, zeros, no, no, no, reset=True),
+                                   reset=True)  # fmt: skip
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        c = self.config
         action = self._check_action(tensordict.get("action", None))
         stepping = ~self._dead
         partial = tensordict.get("_step", None)  # torchrl's partial steps
         if partial is not None:
             stepping &= partial.reshape(self.n_envs).cpu().numpy()
+        return self._as_tensordict(*self._step_arrays(action, stepping))
+
+    def _step_arrays(self, action: np.ndarray, stepping: np.ndarray, out=None):
+        """One RL step of the sub-envs in ``stepping`` with the checked ``action``; returns
+        the float and flag buffers of the outputs (``out``: where to write them)."""
+        c = self.config
         self._begin_interval_due(self._steps * c.control_dt, stepping)
         torques, lost_inside = self._interval_torques(action, stepping)
         alive = stepping if lost_inside is None else stepping & ~lost_inside
@@ -358,7 +364,7 @@ class TagaBipedEnv(EnvBase):
         reward = values[0]
         for v in values[1:]:
             reward = reward + v
-        return self._pack(terms, reward, fall, blown, terminated, truncated)
+        return self._pack_arrays(terms, reward, fall, blown, terminated, truncated, out=out)
 
     def _flag_nonfinite(self, buf: np.ndarray, flags: np.ndarray, reset: bool) -> None:
         """The last line of defence: a row of the outputs with a non-finite value (which
@@ -390,20 +396,27 @@ class TagaBipedEnv(EnvBase):
                 for k in self._computed]  # fmt: skip
         return np.concatenate(cols, axis=1)
 
-    def _pack(self, terms, reward, fall, blown, terminated, truncated=None, reset=False):
-        """The output tensordict: every float entry a view of one fresh float32 buffer,
-        every flag a view of one bool buffer (one conversion each, not one per key)."""
-        bs, n = self.batch_size, self.n_envs
-        buf = np.empty((n, self._width), dtype=np.float32)
+    def _pack_arrays(self, terms, reward, fall, blown, terminated, truncated=None, reset=False,
+                     out=None):  # fmt: skip
+        """The outputs as two buffers: every float entry in one float32 buffer ``(n,
+        width)``, every flag in one bool buffer ``(n, 5)`` (``out``: a pair to fill)."""
+        n = self.n_envs
+        buf, flags = out if out is not None else (np.empty((n, self._width), dtype=np.float32),
+                                                  np.empty((n, 5), dtype=bool))  # fmt: skip
         kernels.pack_outputs(self.physics.measurements, self._cols,
                              self._computed_columns(terms, reward), buf)  # fmt: skip
         self._fill_extra(buf, self._extra_col)
-        flags = np.empty((n, 5), dtype=bool)
         flags[:, 0], flags[:, 1], flags[:, 2] = fall, blown, terminated
         flags[:, 3] = False if truncated is None else truncated
         self._flag_nonfinite(buf, flags, reset)
         np.logical_or(flags[:, 2], flags[:, 3], out=flags[:, 4])
         self._last_buf = buf
+        return buf, flags
+
+    def _as_tensordict(self, buf, flags, reset: bool = False, batch=None) -> TensorDict:
+        """The output tensordict on the buffers: every entry a view (one conversion each,
+        not one per key). ``batch``: the batch shape of ``buf`` without its last axis."""
+        bs = self.batch_size if batch is None else torch.Size(batch)
         floats = torch.from_numpy(buf).view(*bs, self._width)
         bools = torch.from_numpy(flags).view(*bs, 5)
         if self.device != floats.device:
@@ -420,6 +433,85 @@ class TagaBipedEnv(EnvBase):
         for k, sub in nested.items():
             data[k] = TensorDict(sub, batch_size=bs, device=self.device)
         return TensorDict(data, batch_size=bs, device=self.device)
+
+    # ------------------------------------------------------------------ fast rollout
+    def fast_rollout(self, policy, max_steps: int, until: str = "any") -> TensorDict:
+        """What ``self.rollout(max_steps, policy)`` returns (``until="any"``: stop at the
+        first done; ``"all"``: ``break_when_any_done=False, break_when_all_done=True``,
+        finished sub-envs frozen by partial steps), to the bit, for a
+        ``TensorDictModule`` policy that reads float outputs of the env and writes
+        ``"action"`` (the CPG actors): the per-step work is the env's own, but without a
+        tensordict per step (torchrl's step machinery costs more than the native
+        physics; ``docs/speed.md``). The output is built once from preallocated buffers.
+        """
+        from tensordict.nn import TensorDictModule
+
+        if not isinstance(policy, TensorDictModule):
+            raise TypeError("fast_rollout takes a TensorDictModule policy")
+        col = dict(zip(self._keys, np.cumsum([0, *self._sizes[:-1]])))
+        size = dict(zip(self._keys, self._sizes))
+        missing = [k for k in policy.in_keys if k not in col]
+        if missing:
+            raise KeyError(
+                f"fast_rollout: the policy reads {missing}, not float outputs of the env"
+            )
+        n, bs = self.n_envs, self.batch_size
+        roots = np.empty((max_steps + 1, n, self._width), dtype=np.float32)
+        root_flags = np.empty((max_steps + 1, n, 5), dtype=bool)
+        nexts = np.empty((max_steps, n, self._width), dtype=np.float32)
+        next_flags = np.empty((max_steps, n, 5), dtype=bool)
+        first = self.reset()  # (the env's own reset: seeds, spec checks)
+        roots[0] = self._last_buf
+        root_flags[0] = np.concatenate([first[k].reshape(n, 1).numpy() for k in _FLAG_KEYS], 1)
+        r_t, outs = torch.from_numpy(roots), {k: [] for k in policy.out_keys}
+        done = np.zeros(n, dtype=bool)
+        done_t = torch.zeros(n, dtype=torch.bool)
+        steps = 0
+        for t in range(max_steps):
+            args = [
+                r_t[t, :, col[k] : col[k] + size[k]].reshape(*bs, size[k]) for k in policy.in_keys
+            ]
+            res = policy.module(*args)
+            res = res if isinstance(res, tuple) else (res,)
+            for k, v in zip(policy.out_keys, res):
+                if t and done.any():  # torchrl keeps a finished sub-env's last outputs
+                    v = torch.where(
+                        done_t.reshape(-1, *[1] * (v.dim() - 1)), outs[k][-1].reshape(v.shape), v
+                    )
+                outs[k].append(v)
+            action = self._check_action(outs["action"][-1])
+            self._step_arrays(action, ~self._dead & ~done, out=(nexts[t], next_flags[t]))
+            if t and done.any():  # and repeats its last transition (torchrl's partial steps)
+                nexts[t][done] = nexts[t - 1][done]
+                next_flags[t][done] = next_flags[t - 1][done]
+            steps = t + 1
+            done |= next_flags[t, :, 4]
+            done_t = torch.from_numpy(done.copy())
+            # the next root: the step's outputs, but a finished sub-env's root stays put
+            roots[t + 1] = np.where(done[:, None], roots[t], nexts[t])
+            root_flags[t + 1] = np.where(done[:, None], root_flags[t], next_flags[t])
+            if done.any() if until == "any" else done.all():
+                break
+        return self._stack_rollout(roots[:steps], root_flags[:steps], nexts[:steps],
+                                   next_flags[:steps], outs, steps)  # fmt: skip
+
+    def _stack_rollout(self, roots, root_flags, nexts, next_flags, outs, steps) -> TensorDict:
+        """The rollout tensordict ``(*batch, T)`` of the stacked buffers (as torchrl's)."""
+        bs = self.batch_size
+        order = (1, 0, 2) if len(bs) else (0, 1, 2)
+        shape = (*bs, steps) if len(bs) else (steps,)
+
+        def td(floats, flags, reset):
+            return self._as_tensordict(np.ascontiguousarray(floats.transpose(order)),
+                                       np.ascontiguousarray(flags.transpose(order)),
+                                       reset=reset, batch=shape)  # fmt: skip
+
+        root = td(roots, root_flags, True)
+        root["next"] = td(nexts, next_flags, False)
+        for k, vals in outs.items():
+            v = torch.stack(vals, dim=len(bs))
+            root.set(k, v if len(bs) else v.reshape(*shape, *v.shape[1:]))
+        return root
 
     # ------------------------------------------------------------------ misc
     def render(self, index: int = 0, **kwargs) -> np.ndarray:

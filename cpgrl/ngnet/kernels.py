@@ -322,3 +322,258 @@ def state_ok(alive, s1, sx, l, b, w, syy, logdet_c, mu, prec, logdet_cov, sigma2
                 if not (math.isfinite(b[i, cc, a]) and math.isfinite(w[i, cc, a])):
                     return False
     return True
+
+
+# ---------------------------------------------------------------------- the whole step
+# Layout of ``cfg`` for :func:`em_step` (built by ``online_em.step_config``).
+(C_SCHEDULE, C_LAM, C_A, C_C, C_LAM_START, C_TAU, C_ALPHA, C_VAR_FLOOR, C_RIDGE_EVERY,
+ C_SIGMA2_INIT, C_SIGMA2_FLOOR, C_NEW_WEIGHT, C_PRODUCE_DISTANCE, C_PRODUCE_ERROR,
+ C_DELETE_THRESHOLD, C_DELETE_PATIENCE, C_MAX_UNITS, C_RECURSIVE) = range(18)  # fmt: skip
+N_CFG = 18
+# what em_step reports besides success
+OK, ESTEP_NOT_FINITE, UNEXPLAINED_AT_CAPACITY, NOT_POSITIVE_DEFINITE, TARGET_NOT_FINITE = range(5)
+
+
+@njit(cache=True)
+def schedule_eta(t, eta_prev, cfg):
+    """``eta(t)`` of the schedule (``online_em.schedule_lambda`` and ``next_eta``)."""
+    kind = cfg[C_SCHEDULE]
+    a, c = cfg[C_A], cfg[C_C]
+    if t == 1:
+        return 1.0 / (a + c) if kind == 1.0 else 1.0
+    if kind == 0.0:
+        lam = cfg[C_LAM]
+    elif kind == 1.0:
+        lam = 1.0 - (1.0 - a) / (a * (t - 1) + c)
+    else:
+        lam = cfg[C_LAM] - (cfg[C_LAM] - cfg[C_LAM_START]) * math.exp(-t / cfg[C_TAU])
+    return 1.0 / (1.0 + lam / eta_prev)
+
+
+@njit(cache=True)
+def blank_unit(i, alive, age, low_count, s1, sx, c, l, logdet_c, b, syy, pending, origin, mu,
+               prec, logdet_cov, w, sigma2):  # fmt: skip
+    """Unit ``i`` as ``NGnet.reset_units`` leaves it: dead, identity moments."""
+    n, k = mu.shape[1], mu.shape[1] + 1
+    alive[i] = False
+    age[i] = low_count[i] = 0
+    s1[i] = syy[i] = pending[i] = logdet_c[i] = logdet_cov[i] = 0.0
+    sigma2[i] = 1.0
+    for a in range(n):
+        sx[i, a] = mu[i, a] = origin[i, a] = 0.0
+        for bb in range(n):
+            prec[i, a, bb] = 1.0 if a == bb else 0.0
+    for a in range(k):
+        for bb in range(k):
+            c[i, a, bb] = l[i, a, bb] = 1.0 if a == bb else 0.0
+        for cc in range(b.shape[1]):
+            b[i, cc, a] = w[i, cc, a] = 0.0
+
+
+@njit(cache=True)
+def produce(x, y, eta, init_width, cfg, alive, age, low_count, s1, sx, c, l, logdet_c, b, syy,
+            pending, origin, w):  # fmt: skip
+    """A unit at ``(x, y)`` in the first free slot: origin and mu = x, Sigma =
+    diag(chi^2), W~ = (0, y), sigma^2 = sigma0^2, statistics of weight ``eta`` about its
+    origin (``C = w0 diag(chi^2, 1)``). Returns its index."""
+    i = 0
+    while alive[i]:
+        i += 1
+    n, k, d = x.shape[0], x.shape[0] + 1, y.shape[0]
+    w0 = max(eta * cfg[C_NEW_WEIGHT], 1e-12)
+    s1[i] = w0
+    logdet = 0.0
+    for a in range(k):
+        ca = w0 * (init_width[a] * init_width[a] if a < n else 1.0)
+        for bb in range(k):
+            c[i, a, bb] = l[i, a, bb] = 0.0
+        c[i, a, a] = ca
+        l[i, a, a] = 1.0 / ca
+        logdet += math.log(ca)
+        for cc in range(d):
+            b[i, cc, a] = 0.0
+            w[i, cc, a] = 0.0
+    yy = 0.0
+    for cc in range(d):
+        b[i, cc, n] = w0 * y[cc]
+        w[i, cc, n] = y[cc]
+        yy += y[cc] * y[cc]
+    for a in range(n):
+        origin[i, a] = x[a]
+        sx[i, a] = 0.0
+    logdet_c[i] = logdet
+    syy[i] = w0 * (yy + d * cfg[C_SIGMA2_INIT])
+    pending[i] = 0.0
+    alive[i] = True
+    age[i] = 0
+    low_count[i] = 0
+    return i
+
+
+@njit(cache=True)
+def refactor(alive, c, l, logdet_c, b, w, pending, chol):
+    """``L_i = C_i^-1`` and ``log|C_i|`` by Cholesky for every live unit, and
+    ``W~_i = <<y x~^T>>_i L_i`` (``online_em.refactor``); False where a ``C_i`` is not
+    positive definite (nothing of that unit changed then)."""
+    k = c.shape[1]
+    for i in range(alive.shape[0]):
+        if not alive[i]:
+            continue
+        for a in range(k):
+            for bb in range(a + 1):
+                s = c[i, a, bb]
+                for q in range(bb):
+                    s -= chol[a, q] * chol[bb, q]
+                if a == bb:
+                    if not s > 0.0:
+                        return False
+                    chol[a, a] = math.sqrt(s)
+                else:
+                    chol[a, bb] = s / chol[bb, bb]
+        logdet = 0.0
+        for a in range(k):
+            logdet += math.log(chol[a, a])
+        # L = C^-1 = chol^-T chol^-1, column by column
+        for col in range(k):
+            for a in range(k):  # forward: chol z = e_col
+                s = 1.0 if a == col else 0.0
+                for q in range(a):
+                    s -= chol[a, q] * l[i, q, col]
+                l[i, a, col] = s / chol[a, a]
+            for a in range(k - 1, -1, -1):  # back: chol^T x = z
+                s = l[i, a, col]
+                for q in range(a + 1, k):
+                    s -= chol[q, a] * l[i, q, col]
+                l[i, a, col] = s / chol[a, a]
+        logdet_c[i] = 2.0 * logdet
+        for cc in range(b.shape[1]):
+            for a in range(k):
+                s = 0.0
+                for q in range(k):
+                    s += b[i, cc, q] * l[i, q, a]
+                w[i, cc, a] = s
+        pending[i] = 0.0
+    return True
+
+
+@njit(cache=True)
+def em_step(x, y, init_width, cfg, t_buf, eta_buf, alive, age, low_count, s1, sx, c, l,
+            logdet_c, b, syy, pending, origin, mu, prec, logdet_cov, w, sigma2, p, maha, chol,
+            diag):  # fmt: skip
+    """One whole on-line EM step on ``(x, y)`` (``online_em.update``): eta, the E-step,
+    production or the statistics (and the recursive solver's periodic re-factorisation,
+    or the direct solver's), the M-step read-out, deletion, ages. ``t_buf``, ``eta_buf``
+    are the net's sample count and eta (arrays of one, advanced). ``diag`` (6,) receives
+    ``log P(x, y), max p, |y - y_hat|, produced, deleted, eta``. Returns a status (``OK``
+    or the reason it failed); a failed step may have changed the state (the caller's
+    transaction restores it)."""
+    n = x.shape[0]
+    t = t_buf[0] + 1
+    eta = schedule_eta(t, eta_buf[0], cfg)
+    t_buf[0] = t
+    eta_buf[0] = eta
+    diag[3] = diag[4] = 0.0
+    diag[5] = eta
+    recursive = cfg[C_RECURSIVE] != 0.0
+    n_alive = 0
+    for i in range(alive.shape[0]):
+        if alive[i]:
+            n_alive += 1
+    if n_alive == 0:
+        produce(x, y, eta, init_width, cfg, alive, age, low_count, s1, sx, c, l, logdet_c, b,
+                syy, pending, origin, w)  # fmt: skip
+        diag[0], diag[1], diag[2], diag[3] = np.nan, 1.0, np.nan, 1.0
+    else:
+        log_px, p_max, err = estep(x, y, mu, prec, logdet_cov, w, origin, sigma2, alive, p, maha)
+        diag[0], diag[1], diag[2] = log_px, p_max, err
+        unexplained = log_px == -np.inf
+        if not (math.isfinite(err) and (unexplained or math.isfinite(log_px))):
+            return ESTEP_NOT_FINITE
+        max_units = int(cfg[C_MAX_UNITS])
+        if unexplained and n_alive >= max_units:
+            return UNEXPLAINED_AT_CAPACITY
+        m_min = np.inf
+        for i in range(maha.shape[0]):
+            m_min = min(m_min, maha[i])
+        if unexplained or (math.sqrt(m_min / n) > cfg[C_PRODUCE_DISTANCE]
+                           and err > cfg[C_PRODUCE_ERROR] and n_alive < max_units):  # fmt: skip
+            produce(x, y, eta, init_width, cfg, alive, age, low_count, s1, sx, c, l, logdet_c,
+                    b, syy, pending, origin, w)  # fmt: skip
+            diag[3] = 1.0
+        else:
+            # eta(1) = 1 only ever meets an empty net; units that exist before that (e.g.
+            # loaded) get at most half the weight
+            accumulate(x, y, p, min(eta, 0.5), cfg[C_ALPHA], cfg[C_VAR_FLOOR], recursive, alive,
+                       mu, origin, s1, sx, c, b, syy, l, w, logdet_c, pending)  # fmt: skip
+            if recursive and t % int(cfg[C_RIDGE_EVERY]) == 0:
+                if not refactor(alive, c, l, logdet_c, b, w, pending, chol):
+                    return NOT_POSITIVE_DEFINITE
+    if not recursive and not refactor(alive, c, l, logdet_c, b, w, pending, chol):
+        return NOT_POSITIVE_DEFINITE
+    floor = cfg[C_SIGMA2_FLOOR]
+    derive(alive, s1, sx, l, b, w, syy, logdet_c, origin, mu, prec, logdet_cov, sigma2, floor)
+    patience = int(cfg[C_DELETE_PATIENCE])
+    kills = deletion_candidates(alive, s1, low_count, age, cfg[C_DELETE_THRESHOLD], patience)
+    if kills and n_alive - kills >= 1:
+        for i in range(alive.shape[0]):
+            if alive[i] and low_count[i] > patience and age[i] > patience:
+                blank_unit(i, alive, age, low_count, s1, sx, c, l, logdet_c, b, syy, pending,
+                           origin, mu, prec, logdet_cov, w, sigma2)  # fmt: skip
+        diag[4] = kills
+        derive(alive, s1, sx, l, b, w, syy, logdet_c, origin, mu, prec, logdet_cov, sigma2, floor)
+    for i in range(alive.shape[0]):
+        if alive[i]:
+            age[i] += 1
+    return OK
+
+
+@njit(cache=True)
+def td_pass(z, r, z_last, has_last, gamma, nstep, init_width, cfg, t_buf, eta_buf, alive, age,
+            low_count, s1, sx, c, l, logdet_c, b, syy, pending, origin, mu, prec, logdet_cov,
+            w, sigma2, errors, counts):  # fmt: skip
+    """The critic's on-line EM over one episode (``NGnetCritic.update``): for each step
+    ``t`` in order, the target ``sum_{k<n} gamma^k r_{t+k} + gamma^n Q(z_{t+n})`` (cut at
+    the end, bootstrapped from ``z_last`` where ``has_last``) with Q the net as it is
+    just before step ``t``, then :func:`em_step` on ``(z_t, target)``. ``errors`` (T,)
+    receives |target - Q(z_t)| before each step (NaN on the first of an empty net);
+    ``counts`` (2,) produced and deleted. Returns ``(-1, OK)``, or the step and the
+    status where it failed."""
+    n_t, n = z.shape
+    m_cap = mu.shape[0]
+    p = np.empty(m_cap)
+    maha = np.empty(m_cap)
+    chol = np.empty((n + 1, n + 1))
+    diag = np.empty(6)
+    q = np.empty((1, 1))
+    y = np.empty(1)
+    powers = np.empty(nstep)
+    for k in range(nstep):
+        powers[k] = gamma**k
+    for t in range(n_t):
+        end = min(t + nstep, n_t)
+        target = 0.0
+        for k in range(end - t):
+            target += powers[k] * r[t + k]
+        boot = end < n_t or has_last
+        if boot:
+            n_alive = 0
+            for i in range(m_cap):
+                if alive[i]:
+                    n_alive += 1
+            q[0, 0] = 0.0
+            if n_alive > 0:
+                predict(z[end : end + 1] if end < n_t else z_last.reshape(1, n), mu, prec,
+                        logdet_cov, w, origin, alive, q)  # fmt: skip
+            target += gamma ** (end - t) * q[0, 0]
+        if not math.isfinite(target):
+            return t, TARGET_NOT_FINITE
+        y[0] = target
+        status = em_step(z[t], y, init_width, cfg, t_buf, eta_buf, alive, age, low_count, s1, sx,
+                         c, l, logdet_c, b, syy, pending, origin, mu, prec, logdet_cov, w,
+                         sigma2, p, maha, chol, diag)  # fmt: skip
+        if status != OK:
+            return t, status
+        errors[t] = diag[2]
+        counts[0] += diag[3]
+        counts[1] += diag[4]
+    return -1, OK

@@ -89,6 +89,7 @@ def eta_sequence(
 # ---------------------------------------------------------------------- the update
 _BUFFERS = ("alive", "age", "low_count", "t", "eta", "s1", "sx", "c", "l", "logdet_c", "b",
             "syy", "pending", "origin", "mu", "prec", "logdet_cov", "w", "sigma2")  # fmt: skip
+_VIEWS = (*_BUFFERS, "init_width")
 
 
 class NGnetUpdateError(ValueError):
@@ -135,9 +136,7 @@ def _state_ok(net) -> bool:
 
 
 def _derive(net) -> None:
-    """M-step read-out of the statistics: mu, Sigma^-1, log|Sigma|, W~, sigma^2."""
-    if net.config.solver == "direct":
-        refactor(net, net.alive)
+    """M-step read-out of the statistics: mu, Sigma^-1, log|Sigma|, sigma^2."""
     v = _views(net)
     kernels.derive(
         v["alive"], v["s1"], v["sx"], v["l"], v["b"], v["w"], v["syy"], v["logdet_c"],
@@ -145,57 +144,64 @@ def _derive(net) -> None:
     )  # fmt: skip
 
 
-def refactor(net, sel: torch.Tensor) -> None:
-    """``L_i = C_i^-1`` and ``log|C_i|`` exactly, by a batched Cholesky factorisation of
-    ``C_i`` (ridge included), and the regressors ``W~_i = <<y x~^T>>_i L_i``, for the units
-    in ``sel``. Raises ``torch.linalg.LinAlgError`` where a ``C_i`` is not positive definite
-    (only a corrupted state can be: the ridge's floor keeps every ``C_i`` regular)."""
-    if not bool(sel.any()):
-        return
-    c = net.c[sel]
-    chol, info = torch.linalg.cholesky_ex(c)
-    if bool((info != 0).any()):
-        raise torch.linalg.LinAlgError("a unit's second-moment matrix is not positive definite")
-    l = torch.cholesky_inverse(chol)
-    net.l[sel] = l
-    net.logdet_c[sel] = 2 * torch.log(torch.diagonal(chol, dim1=-2, dim2=-1)).sum(-1)
-    net.w[sel] = net.b[sel] @ l
-    net.pending[sel] = 0.0
+def add_unit(net, x, y, weight: float) -> int:
+    """Create a unit at ``(x, y)`` with statistics of weight ``weight`` (what production
+    does), outside the on-line EM (to build a net by hand). Returns its index."""
+    x, y = net.check_sample(x, y)
+    if net.n_units >= net.capacity:
+        raise ValueError(f"the net is at its capacity of {net.capacity} units")
+    v = _views(net)
+    i = kernels.produce(x.numpy(), y.numpy(), weight, v["init_width"], step_config(net),
+                        v["alive"], v["age"], v["low_count"], v["s1"], v["sx"], v["c"], v["l"],
+                        v["logdet_c"], v["b"], v["syy"], v["pending"], v["origin"], v["w"])  # fmt: skip
+    _derive(net)
+    return int(i)
 
 
-def _produce(net, x, y, eta: float) -> int:
-    """Create a unit at (x, y): origin and mu = x, Sigma = diag(chi^2), W~ = (0, y),
-    sigma^2 = sigma0^2, with statistics of weight ``eta`` consistent with those values
-    (about the unit's origin, ``C = w0 diag(chi^2, 1)``). Returns its index."""
-    free = torch.nonzero(~net.alive).flatten()
-    i = int(free[0])
-    cfg = net.config
-    n, k = net.in_dim, net.in_dim + 1
-    w0 = max(eta * cfg.new_unit_weight, 1e-12)
-    diag = torch.ones(k, dtype=x.dtype)
-    diag[:n] = net.init_width**2
-    wt = torch.zeros(net.out_dim, k, dtype=x.dtype)
-    wt[:, n] = y
-    net.origin[i] = x
-    net.s1[i] = w0
-    net.sx[i] = 0.0
-    net.c[i] = torch.diag(w0 * diag)
-    net.l[i] = torch.diag(1.0 / (w0 * diag))
-    net.logdet_c[i] = torch.log(w0 * diag).sum()
-    net.b[i] = 0.0
-    net.b[i, :, n] = w0 * y
-    net.syy[i] = w0 * ((y**2).sum() + net.out_dim * cfg.sigma2_init)
-    net.pending[i] = 0.0
-    net.w[i] = wt
-    net.alive[i] = True
-    net.age[i] = 0
-    net.low_count[i] = 0
-    return i
+_SCHEDULES = {"constant": 0.0, "inverse_linear": 1.0, "annealed": 2.0}
+_FAILURES = {
+    kernels.ESTEP_NOT_FINITE: "the E-step is not finite",
+    kernels.UNEXPLAINED_AT_CAPACITY: "no unit gives the sample a finite density and the net "
+                                     "is at its capacity",
+    kernels.NOT_POSITIVE_DEFINITE: "a unit's second-moment matrix is not positive definite",
+    kernels.TARGET_NOT_FINITE: "a target is not finite (the net's prediction overflowed)",
+}  # fmt: skip
+
+
+def step_config(net) -> np.ndarray:
+    """The ``cfg`` array of :func:`kernels.em_step` for the net's config (cached)."""
+    cached = net.__dict__.get("_step_cfg")
+    if cached is not None and cached[0] is net.config:
+        return cached[1]
+    c = net.config
+    k = kernels
+    cfg = np.zeros(k.N_CFG)
+    cfg[[k.C_SCHEDULE, k.C_LAM, k.C_A, k.C_C, k.C_LAM_START, k.C_TAU]] = (
+        _SCHEDULES[c.schedule], c.lam, c.a, c.c, c.lam_start, c.tau)  # fmt: skip
+    cfg[[k.C_ALPHA, k.C_VAR_FLOOR, k.C_RIDGE_EVERY]] = (c.alpha, c.var_floor, c.ridge_every)
+    cfg[[k.C_SIGMA2_INIT, k.C_SIGMA2_FLOOR, k.C_NEW_WEIGHT]] = (c.sigma2_init, c.sigma2_floor,
+                                                                c.new_unit_weight)  # fmt: skip
+    cfg[[k.C_PRODUCE_DISTANCE, k.C_PRODUCE_ERROR]] = (c.produce_distance, c.produce_error)
+    cfg[[k.C_DELETE_THRESHOLD, k.C_DELETE_PATIENCE]] = (c.delete_threshold, c.delete_patience)
+    cfg[[k.C_MAX_UNITS, k.C_RECURSIVE]] = (c.max_units, float(c.solver == "recursive"))
+    net.__dict__["_step_cfg"] = (c, cfg)
+    return cfg
+
+
+def _state(net) -> tuple:
+    """The kernels' view of the net: the buffers in :func:`kernels.em_step`'s order."""
+    v = _views(net)
+    return (v["t"].reshape(1), v["eta"].reshape(1), v["alive"], v["age"], v["low_count"],
+            v["s1"], v["sx"], v["c"], v["l"], v["logdet_c"], v["b"], v["syy"], v["pending"],
+            v["origin"], v["mu"], v["prec"], v["logdet_cov"], v["w"], v["sigma2"])  # fmt: skip
 
 
 @torch.no_grad()
 def update(net, x: torch.Tensor, y: torch.Tensor, atomic: bool = True) -> dict:
-    """One on-line EM step on the sample ``(x, y)`` (shapes ``(N,)`` and ``(D,)``).
+    """One on-line EM step on the sample ``(x, y)`` (shapes ``(N,)`` and ``(D,)``):
+    eta(t), the E-step, unit production or the statistics' update (Sherman-Morrison,
+    recursive least squares, the periodic exact re-factorisation), the M-step read-out,
+    unit deletion (:func:`kernels.em_step`, one compiled call).
 
     The input is validated before anything changes: a wrong width, a non-finite value or
     one whose square overflows raises ``ValueError``. The step is all or nothing
@@ -216,75 +222,51 @@ def update(net, x: torch.Tensor, y: torch.Tensor, atomic: bool = True) -> dict:
 
 
 def _update(net, x, y) -> dict:
-    cfg = net.config
-    # --- learning rate
-    t = int(net.t) + 1
-    if t == 1:
-        eta = first_eta(cfg.schedule, cfg.a, cfg.c)
-    else:
-        lam = schedule_lambda(t, cfg.schedule, cfg.lam, cfg.a, cfg.c, cfg.lam_start, cfg.tau)
-        eta = next_eta(float(net.eta), lam)
-    net.t.fill_(t)
-    net.eta.fill_(eta)
-    diag = {"eta": eta, "produced": 0, "deleted": 0}
-    alive = net.alive
-    n_alive = int(alive.sum())
-    if n_alive == 0:
-        _produce(net, x, y, eta)
-        _derive(net)
-        diag.update(log_likelihood=float("nan"), units=1, produced=1, max_responsibility=1.0,
-                    error=float("nan"))  # fmt: skip
-        return diag
-    v = _views(net)
-    xn, yn = x.numpy(), y.numpy()
-    # --- E-step with the current parameters (compiled: cpgrl.ngnet.kernels)
-    p = np.empty(net.capacity, dtype=xn.dtype)
-    maha = np.empty(net.capacity, dtype=xn.dtype)
-    log_px, p_max, err = kernels.estep(
-        xn, yn, v["mu"], v["prec"], v["logdet_cov"], v["w"], v["origin"], v["sigma2"],
-        v["alive"], p, maha,
+    m = net.capacity
+    diag = np.empty(6)
+    status = kernels.em_step(
+        x.numpy(), y.numpy(), _views(net)["init_width"], step_config(net), *_state(net),
+        np.empty(m), np.empty(m), np.empty((net.in_dim + 1, net.in_dim + 1)), diag,
     )  # fmt: skip
-    unexplained = log_px == -math.inf  # P(x, y, i) underflows to 0 for every unit
-    if not (math.isfinite(err) and (unexplained or math.isfinite(log_px))):
-        raise FloatingPointError(f"E-step not finite (log P = {log_px}, error = {err})")
-    if unexplained and n_alive >= cfg.max_units:
-        raise FloatingPointError("no unit gives the sample a finite density and the net is "
-                                 f"at its capacity of {cfg.max_units} units")  # fmt: skip
-    diag.update(log_likelihood=log_px, max_responsibility=p_max, error=err)
-    # --- unit production: a sample no unit explains
-    if unexplained or (
-        math.sqrt(maha.min() / net.in_dim) > cfg.produce_distance
-        and err > cfg.produce_error
-        and n_alive < cfg.max_units
-    ):
-        _produce(net, x, y, eta)
-        diag["produced"] = 1
-    else:
-        # eta(1) = 1 only ever meets an empty net (the first sample makes the first unit);
-        # units that exist before that (e.g. loaded) get at most half the weight
-        kernels.accumulate(
-            xn, yn, p, min(eta, 0.5), cfg.alpha, cfg.var_floor, cfg.solver == "recursive",
-            v["alive"], v["mu"], v["origin"], v["s1"], v["sx"], v["c"], v["b"], v["syy"],
-            v["l"], v["w"], v["logdet_c"], v["pending"],
+    if status != kernels.OK:
+        raise FloatingPointError(_FAILURES[status])
+    return {"log_likelihood": float(diag[0]), "max_responsibility": float(diag[1]),
+            "error": float(diag[2]), "produced": int(diag[3]), "deleted": int(diag[4]),
+            "eta": float(diag[5]), "units": net.n_units}  # fmt: skip
+
+
+@torch.no_grad()
+def td_pass(net, z: torch.Tensor, r: torch.Tensor, z_last: torch.Tensor | None, gamma: float,
+            nstep: int) -> dict:  # fmt: skip
+    """On-line EM over an episode towards the n-step targets (:func:`kernels.td_pass`, one
+    compiled call), all or nothing. ``z`` ``(T, N)``, ``r`` ``(T,)``; ``z_last``: the
+    input after the last step to bootstrap from (None: the episode ended terminal).
+
+    Returns:
+        ``errors`` (T,) (|target - Q| before each step), ``produced``, ``deleted``.
+    """
+    z = torch.as_tensor(z, dtype=net.mu.dtype).reshape(-1, net.in_dim).contiguous()
+    r = torch.as_tensor(r, dtype=net.mu.dtype).reshape(-1).contiguous()
+    if net.out_dim != 1 or len(r) != len(z):
+        raise ValueError(
+            f"td_pass needs a scalar net and one reward per input ({len(r)} vs {len(z)})"
+        )
+    for x in (z, r) + (() if z_last is None else (z_last,)):
+        if not (torch.isfinite(x).all() and math.isfinite(float((x.double() ** 2).sum()))):
+            raise ValueError("td_pass: inputs or rewards non-finite or overflowing; the state "
+                             "is left unchanged")  # fmt: skip
+    last = (torch.zeros(net.in_dim, dtype=z.dtype) if z_last is None
+            else torch.as_tensor(z_last, dtype=z.dtype).reshape(-1).contiguous())  # fmt: skip
+    errors = np.full(len(z), np.nan)
+    counts = np.zeros(2)
+    with transaction(net):
+        t, status = kernels.td_pass(
+            z.numpy(), r.numpy(), last.numpy(), z_last is not None, float(gamma), int(nstep),
+            _views(net)["init_width"], step_config(net), *_state(net), errors, counts,
         )  # fmt: skip
-        if cfg.solver == "recursive" and t % cfg.ridge_every == 0:
-            refactor(net, net.alive)
-    # --- M-step
-    _derive(net)
-    # --- unit deletion: <<1>> below threshold for longer than the memory
-    patience = cfg.delete_patience
-    kills = kernels.deletion_candidates(
-        v["alive"], v["s1"], v["low_count"], v["age"], cfg.delete_threshold, patience
-    )
-    if kills and n_alive - kills >= 1:
-        kill = net.alive & (net.low_count > patience) & (net.age > patience)
-        net.alive[kill] = False
-        net.reset_units(kill)
-        diag["deleted"] = kills
-        _derive(net)
-    v["age"] += v["alive"]
-    diag["units"] = int(v["alive"].sum())
-    return diag
+        if status != kernels.OK:
+            raise FloatingPointError(f"at step {t}: {_FAILURES[status]}")
+    return {"errors": errors, "produced": int(counts[0]), "deleted": int(counts[1])}
 
 
 def _views(net) -> dict:
@@ -296,7 +278,7 @@ def _views(net) -> dict:
     cache = net.__dict__.get("_numpy_views")
     if cache is not None and all(bufs[k].data_ptr() == a for k, a in cache[0].items()):
         return cache[1]
-    views = {k: bufs[k].numpy() for k in _BUFFERS}
+    views = {k: bufs[k].numpy() for k in _VIEWS}
     net.__dict__["_numpy_views"] = ({k: v.ctypes.data for k, v in views.items()}, views)
     return views
 

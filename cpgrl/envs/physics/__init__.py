@@ -1,10 +1,11 @@
-"""The batched physics seam (:mod:`.base`) and its backends (:mod:`.bullet`, PyBullet)."""
+"""The batched physics seam (:mod:`.base`) and its backends: :mod:`.bullet` (PyBullet,
+the default and the reference) and :mod:`.native` (the model compiled, batched)."""
 
 from __future__ import annotations
 
 from cpgrl.envs.physics.base import PhysicsBase, PhysicsConfig, PushSchedule
 
-BACKENDS = ("bullet",)
+BACKENDS = ("bullet", "native")
 
 
 def make_physics(backend: str, n: int, config: PhysicsConfig, terrain, gate_ankle: bool = True):
@@ -13,6 +14,10 @@ def make_physics(backend: str, n: int, config: PhysicsConfig, terrain, gate_ankl
         from cpgrl.envs.physics.bullet import BulletPhysics
 
         return BulletPhysics(n, config, terrain, gate_ankle=gate_ankle)
+    if backend == "native":
+        from cpgrl.envs.physics.native import NativePhysics
+
+        return NativePhysics(n, config, terrain, gate_ankle=gate_ankle)
     raise ValueError(f"env.backend must be one of {BACKENDS}, got {backend!r}")
 
 

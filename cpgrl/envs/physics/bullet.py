@@ -43,7 +43,13 @@ from pybullet_utils import bullet_client
 
 from cpgrl.envs import body
 from cpgrl.envs.physics.base import PhysicsBase, PhysicsConfig, PushSchedule
-from cpgrl.envs.terrain import Terrain, ground_height
+from cpgrl.envs.physics.model import (
+    P_V_LIMIT,
+    P_Z_LIMIT,
+    make_params,
+    model_forces,
+)
+from cpgrl.envs.terrain import Terrain
 
 log = logging.getLogger(__name__)
 
@@ -88,117 +94,30 @@ def urdf_path() -> str:
     return str(resources.files("cpgrl.urdf") / "taga_biped.urdf")
 
 
-# Layout of ``params`` for :func:`body_substep` (built by ``BipedClient``): constants of
-# the model, then the per-call switches that rarely change (kept here to keep the call
-# cheap: every argument costs a conversion).
-(P_KG, P_BG, P_B1, P_B2, P_BK, P_KK, P_KNEE_TORQUE, P_GROUND_JOINT, P_L1, P_L2,
- P_GATE_ANKLE, P_V_LIMIT, P_Z_LIMIT) = range(13)  # fmt: skip
-N_PARAMS = 13
-
-
 @njit(cache=True)
 def body_substep(x, dx, z, dz, qh_r, dqh_r, qk_r, dqk_r, qh_l, dqh_l, qk_l, dqk_l,
                  tr, hip_force, anchor, obs, applied, params, ground_xs, ground_hs):  # fmt: skip
-    """Observe the state given by the six joint positions/velocities and compute the
-    joint forces of one physics step.
+    """:func:`~cpgrl.envs.physics.model.model_forces` on PyBullet's joint states, mapped
+    onto its joints.
 
     Args:
         x .. dqk_l: PyBullet's joint positions and velocities (hip_x, hip_z, hip_r,
             knee_r, hip_l, knee_l; ``q_knee = theta_shank - theta_thigh``).
-        tr: the six model torques ``(Tr1 .. Tr6)`` (array of 6).
-        hip_force: external horizontal force on the hip (N).
-        anchor: (2,) the ground anchors' x, NaN where a foot is above ground; updated.
-        obs: (22,) written with the measurement vector (``cpgrl.envs.body.MEASUREMENTS``),
-            only when the state is valid.
-        applied: (6,) written with the model torques as applied (ankles gated when
-            ``params[P_GATE_ANKLE]``).
-        ground_xs, ground_hs: the terrain's knots (:mod:`cpgrl.envs.terrain`; empty: the
-            flat ground z = 0, with the spec's arithmetic unchanged).
-        params: (N_PARAMS,), see the ``P_*`` indices; a velocity of magnitude
-            ``params[P_V_LIMIT]``, a hip above ``params[P_Z_LIMIT]``, a non-finite state
-            or a non-finite torque or push makes the step invalid (a blow-up).
+        tr .. ground_hs: as for ``model_forces``.
 
     Returns:
         ``(valid, f_hip_x, f_hip_z, tau_hip_r, tau_knee_r, tau_hip_l, tau_knee_l)``: the
-        joint forces for ``TORQUE_CONTROL``; when not valid, zeros, and ``obs`` and
-        ``anchor`` are untouched.
+        joint forces for ``TORQUE_CONTROL`` (the hip joint takes ``Q_thigh + Q_shank``,
+        the knee ``Q_shank``); when not valid, zeros.
     """
-    q = (x, z, qh_r, qh_l, qh_r + qk_r, qh_l + qk_l)
-    dq = (dx, dz, dqh_r, dqh_l, dqh_r + dqk_r, dqh_l + dqk_l)
-    v_limit = params[P_V_LIMIT]
-    total = 0.0
-    for i in range(6):
-        total += q[i]
-        if not abs(dq[i]) < v_limit:  # also catches NaN
-            return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    if not (math.isfinite(total) and z < params[P_Z_LIMIT]):
+    q = np.array((x, z, qh_r, qh_l, qh_r + qk_r, qh_l + qk_l))
+    dq = np.array((dx, dz, dqh_r, dqh_l, dqh_r + dqk_r, dqh_l + dqk_l))
+    f = np.empty(6)
+    trig = np.empty(8)
+    if not model_forces(q, dq, tr, hip_force, anchor, obs, applied, params, ground_xs,
+                        ground_hs, f, trig):  # fmt: skip
         return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    applied_sum = hip_force
-    for i in range(6):
-        applied_sum += tr[i]
-    if not math.isfinite(applied_sum):  # a torque or the push is not finite
-        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    gate_ankle = params[P_GATE_ANKLE] != 0.0
-    joint = np.empty(4)
-    kg, bg, b1, b2 = params[P_KG], params[P_BG], params[P_B1], params[P_B2]
-    l1, l2 = params[P_L1], params[P_L2]
-    for i in range(6):
-        obs[i] = q[i]
-        obs[6 + i] = dq[i]
-    fx_hip = hip_force
-    fz_hip = 0.0
-    for leg in range(2):
-        th_t, th_s = q[2 + leg], q[4 + leg]
-        dth_t, dth_s = dq[2 + leg], dq[4 + leg]
-        st, ct = math.sin(th_t), math.cos(th_t)
-        ss, cs = math.sin(th_s), math.cos(th_s)
-        fx = x - l1 * st - l2 * ss
-        fz = z - l1 * ct - l2 * cs
-        dfx = dx - l1 * ct * dth_t - l2 * cs * dth_s
-        dfz = dz + l1 * st * dth_t + l2 * ss * dth_s
-        gx = 0.0
-        gz = 0.0
-        g = ground_height(fx, ground_xs, ground_hs)  # 0.0 on flat ground: z - 0.0 == z
-        if fz < g:
-            if anchor[leg] != anchor[leg]:  # NaN: first step below ground
-                anchor[leg] = fx
-            gx = -kg * (fx - anchor[leg]) - bg * dfx
-            gz = -kg * (fz - g) + bg * max(0.0, -dfz)
-        else:
-            anchor[leg] = np.nan
-        contact = 1.0 if gz > 0.0 else 0.0
-        obs[12 + 2 * leg] = fx
-        obs[13 + 2 * leg] = fz
-        obs[16 + 2 * leg] = gx
-        obs[17 + 2 * leg] = gz
-        obs[20 + leg] = contact
-        # the model torques on this leg
-        t_hip = tr[leg]
-        t_knee = tr[2 + leg]
-        t_ankle = tr[4 + leg] * contact if gate_ankle else tr[4 + leg]
-        applied[leg] = t_hip
-        applied[2 + leg] = t_knee
-        applied[4 + leg] = t_ankle
-        q_tt = t_hip + t_knee - b1 * abs(th_t) * dth_t
-        q_ts = -t_knee - t_ankle
-        # Knee: D = th_thigh - th_shank (> 0 hyper-extension); K acts +K on the shank
-        # and -K on the thigh.
-        d_hyper = th_t - th_s
-        dd = dth_t - dth_s
-        k = b2 * dd
-        if params[P_KNEE_TORQUE] != 0.0:
-            k += params[P_BK] * max(0.0, d_hyper) * dd + (params[P_KK] if d_hyper > 0.0 else 0.0)
-        q_tt -= k
-        q_ts += k
-        if params[P_GROUND_JOINT] != 0.0 and (gx != 0.0 or gz != 0.0):
-            # Jacobian transpose of the foot point: exactly a force at the foot.
-            fx_hip += gx
-            fz_hip += gz
-            q_tt += l1 * (-gx * ct + gz * st)
-            q_ts += l2 * (-gx * cs + gz * ss)
-        joint[2 * leg] = q_tt + q_ts  # hip joint
-        joint[2 * leg + 1] = q_ts  # knee joint
-    return True, fx_hip, fz_hip, joint[0], joint[1], joint[2], joint[3]
+    return True, f[0], f[1], f[2] + f[4], f[4], f[3] + f[5], f[5]
 
 
 class BipedClient:
@@ -256,13 +175,7 @@ class BipedClient:
         self._set_motors = p.setJointMotorControlArray
         self._step = p.stepSimulation
         self._ext_force = p.applyExternalForce
-        self._params = np.zeros(N_PARAMS)
-        self._params[[P_KG, P_BG, P_B1, P_B2]] = (c.kg, c.bg, c.b1, c.b2)
-        self._params[[P_BK, P_KK]] = (c.bk, c.kk)
-        self._params[P_KNEE_TORQUE] = float(c.knee == "torque")
-        self._params[P_GROUND_JOINT] = float(c.ground_force == "joint")
-        self._params[[P_L1, P_L2]] = (body.THIGH_LENGTH, body.SHANK_LENGTH)
-        self._params[P_GATE_ANKLE] = float(gate_ankle)
+        self._params = make_params(c, gate_ankle)
         self._xs, self._hs = self.terrain.xs, self.terrain.hs
         self._anchor = np.full(2, math.nan)
         self._obs = np.zeros(body.N_MEASUREMENTS) if out is None else out
