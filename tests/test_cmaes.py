@@ -52,3 +52,25 @@ def test_tiny_multirun(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     seeds = sorted(json.loads(p.read_text())["seed"] for p in tmp_path.glob("*/summary.json"))
     assert seeds == [0, 1]
+
+
+def test_a_population_side_by_side_is_each_candidate_alone():
+    """The generation's batched rollout gives each candidate exactly its own episode."""
+    import numpy as np
+    import torch
+
+    from cpgrl.baselines.cmaes import population_returns
+    from cpgrl.cpg.feedback import FeedbackActor, make_actor_module
+    from cpgrl.envs.virtual import VirtualBipedEnv
+
+    cfg = VirtualEnvConfig(episode_s=1.5)
+    gains = np.random.default_rng(0).normal(0, 1.5, size=(5, 8))
+    batch = population_returns(VirtualBipedEnv(cfg, batch_size=(5,)), gains)
+    for g, got in zip(gains, batch):
+        env = VirtualBipedEnv(cfg)
+        with torch.no_grad():
+            td = env.rollout(
+                100, policy=make_actor_module(FeedbackActor(ActorConfig(gains=list(g))))
+            )
+        assert got["return"] == float(td["next", "reward"].double().sum())
+        assert got["episode_length_s"] == float(td["next", "time"][-1])

@@ -134,3 +134,17 @@ def test_a_hip_load_sinks_the_body_by_its_weight():
         phys.advance(np.zeros((30, 2, 6)), np.ones(2, dtype=bool))
     extra = phys.measurements[0, 13] - phys.measurements[1, 13]
     assert extra == pytest.approx(10.0 * GRAVITY / (2 * 10000.0), rel=2e-2)
+
+
+def test_the_structured_solve_is_a_dense_solve():
+    """The chain's structured elimination against numpy's dense solve on random states."""
+    from cpgrl.envs.physics.native import solve
+
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        q = np.concatenate([rng.normal(0, 1, 2), rng.uniform(-1.5, 1.5, 4)])
+        m, _ = dynamics_of(q, rng.normal(0, 1, 6))
+        rhs = rng.normal(0, 100, 6)
+        out = np.empty(14)
+        solve(m, rhs, out)
+        np.testing.assert_allclose(out[:6], np.linalg.solve(m, rhs), rtol=1e-12, atol=1e-12)

@@ -2,7 +2,9 @@
 
 One candidate = one noise-free episode of the virtual system from the reference initial
 condition (the same reward and episode limit as the CPG-actor-critic); the fitness is
-the episode's return. The walk test (:mod:`cpgrl.gait`) runs on the distribution mean
+the episode's return. A generation's candidates run side by side in one batched env
+(:class:`~cpgrl.cpg.feedback.FeedbackPopulation`: each row acts exactly as that
+candidate alone, so the search is the same as one episode at a time). The walk test (:mod:`cpgrl.gait`) runs on the distribution mean
 after every generation, so "episodes to walk" counts the training episodes spent before
 the mean first passes.
 """
@@ -18,7 +20,13 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from cpgrl.cpg.feedback import ActorConfig, FeedbackActor, initial_gains
+from cpgrl.cpg.feedback import (
+    ActorConfig,
+    FeedbackActor,
+    FeedbackPopulation,
+    initial_gains,
+    make_actor_module,
+)
 from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
 from cpgrl.evaluate import evaluate_walk
@@ -44,17 +52,24 @@ class CMAESConfig:
     stop_on_walk: bool = True
 
 
-def episode_return(env: VirtualBipedEnv, actor: FeedbackActor) -> tuple[float, dict]:
-    """Return and distance of one noise-free episode of ``actor`` on ``env``."""
-    from cpgrl.cpg.feedback import make_actor_module
-
+def population_returns(env: VirtualBipedEnv, gains: np.ndarray) -> list[dict]:
+    """One noise-free episode of each row of ``gains`` ``(P, 8)``, side by side on ``env``
+    (a batch of ``P`` sub-envs; one compiled call per interval with the native backend):
+    return, distance and length of each (each cut at its own end)."""
+    policy = make_actor_module(FeedbackPopulation(torch.as_tensor(gains)))
     with torch.no_grad():
-        td = env.rollout(env.config.max_steps, policy=make_actor_module(actor))
-    ret = float(td["next", "reward"].sum())
-    return ret, {
-        "distance_m": float(td["next", "hip_pos"][-1, 0] - td["hip_pos"][0, 0]),
-        "episode_length_s": float(td["next", "time"][-1]),
-    }
+        td = env.fast_rollout(policy, env.config.max_steps, until="all")
+    if not env.batch_size:
+        td = td[None]
+    out = []
+    for i in range(len(gains)):
+        done = td["next", "done"][i, :, 0]
+        end = int(torch.nonzero(done)[0]) + 1 if done.any() else td.shape[1]
+        ep = td[i, :end]
+        out.append({"return": float(ep["next", "reward"].double().sum()),  # (any layout: the same)
+                    "distance_m": float(ep["next", "hip_pos"][-1, 0] - ep["hip_pos"][0, 0]),
+                    "episode_length_s": float(ep["next", "time"][-1])})  # fmt: skip
+    return out
 
 
 def run_cmaes(
@@ -66,7 +81,8 @@ def run_cmaes(
     criterion: WalkCriterion | None = None,
     progress: Callable[[dict], None] | None = None,
 ) -> dict:
-    """Minimise -return over the gains from ``actor_cfg``'s initial gains.
+    """Minimise -return over the gains from ``actor_cfg``'s initial gains; each
+    generation's candidates are one batched rollout.
 
     Returns:
         ``{"walked", "episodes_to_walk", "episodes", "final_gains", "history"}`` with one
@@ -75,26 +91,26 @@ def run_cmaes(
     import cma
 
     criterion = criterion or WalkCriterion()
-    env = VirtualBipedEnv(dataclasses.replace(env_cfg, init_noise=0.0), cpg_cfg, seed=seed)
     actor = FeedbackActor(actor_cfg)
     x0 = initial_gains(actor_cfg).double().numpy()
     opts = {"seed": seed + 1, "bounds": [-cfg.bound, cfg.bound], "verbose": -9}
     if cfg.popsize:
         opts["popsize"] = cfg.popsize
     es = cma.CMAEvolutionStrategy(x0, cfg.sigma0, opts)
+    env = VirtualBipedEnv(dataclasses.replace(env_cfg, init_noise=0.0), cpg_cfg,
+                          batch_size=(es.popsize,), seed=seed)  # fmt: skip
     history, first_walk, n = [], None, 0
     while n < cfg.episodes and not (cfg.stop_on_walk and first_walk is not None):
         cands = es.ask()
+        t0 = time.perf_counter()
+        results = population_returns(env, np.asarray(cands))
+        wall = (time.perf_counter() - t0) / len(cands)
         fits = []
-        for x in cands:
+        for x, info in zip(cands, results):
             if n >= cfg.episodes:
                 break
-            t0 = time.perf_counter()
-            with torch.no_grad():
-                actor.gains.copy_(torch.as_tensor(x, dtype=torch.float32))
-            ret, info = episode_return(env, actor)
-            fits.append(-ret)
-            row = {"episode": n, "return": ret, **info, "wall_s": time.perf_counter() - t0,
+            fits.append(-info["return"])
+            row = {"episode": n, **info, "wall_s": wall,
                    **{f"a{i + 1}": float(g) for i, g in enumerate(x)}}  # fmt: skip
             history.append(row)
             n += 1
@@ -102,12 +118,14 @@ def run_cmaes(
                 progress(row)
         if len(fits) < len(cands):
             break
+        t0 = time.perf_counter()
         es.tell(cands, fits)
         with torch.no_grad():  # the mean, in the same box as the candidates and the actor
             actor.gains.copy_(
                 torch.as_tensor(np.clip(es.mean, -cfg.bound, cfg.bound), dtype=torch.float32)
             )
         ev = evaluate_walk(env_cfg, cpg_cfg, actor, criterion)
+        history[-1]["wall_s"] += time.perf_counter() - t0
         history[-1].update(eval_walks=ev["walks"], eval_distance_m=ev["distance_m"],
                            eval_speed_mps=ev["mean_speed_mps"], eval_time_s=ev["time_survived_s"])  # fmt: skip
         if ev["walks"] and first_walk is None:

@@ -109,6 +109,26 @@ class FeedbackActor(nn.Module):
         self.gains.clamp_(-self.config.gain_box, self.config.gain_box)
 
 
-def make_actor_module(actor: FeedbackActor, out_key="action") -> TensorDictModule:
-    """The actor as a ``TensorDictModule``: ``("sensors", ("cpg", "y")) -> out_key``."""
+class FeedbackPopulation(nn.Module):
+    """One set of gains per sub-env of a batch: ``u_i = Feed(S_i; a_i)`` (``W_act = 0``), the
+    rows' arithmetic the same as :class:`FeedbackActor`'s with each row's gains (so a
+    population evaluated side by side acts as each member alone; CMA-ES uses it).
+
+    Args:
+        gains: ``(P, 8)``.
+    """
+
+    def __init__(self, gains: torch.Tensor):
+        super().__init__()
+        self.register_buffer("gains", torch.as_tensor(gains, dtype=torch.float32).reshape(-1, 8))
+        self.register_buffer("basis", torch.as_tensor(matsuoka.FEEDBACK_BASIS, dtype=torch.float32))
+
+    def forward(self, sensors: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        a = (self.gains @ self.basis.reshape(8, -1)).reshape(-1, matsuoka.N_NEURONS, 8)
+        return (sensors[..., None, :] * a).sum(-1)
+
+
+def make_actor_module(actor: nn.Module, out_key="action") -> TensorDictModule:
+    """The actor (a :class:`FeedbackActor` or a :class:`FeedbackPopulation`) as a
+    ``TensorDictModule``: ``("sensors", ("cpg", "y")) -> out_key``."""
     return TensorDictModule(actor, in_keys=["sensors", ("cpg", "y")], out_keys=[out_key])

@@ -12,7 +12,8 @@ Euler at the same 1 ms step):
    of the chain, from the masses, lengths and inertias of the URDF (the hip a point
    mass on x and z; the 1 g slider link between the two prismatic joints moves in x);
 3. ``v* = dq + dt M^-1 (Q - b)``;
-4. the knee stop as a hard limit, like PyBullet's joint limit: each knee's flexion
+4. (the solve of ``M a = Q - b`` uses the chain's structure: ``solve``) the knee stop
+   as a hard limit, like PyBullet's joint limit: each knee's flexion
    ``c = theta_shank - theta_thigh`` may not cross 0 in the step; where ``v*`` would
    take it there, impulses ``M^-1 J^T lambda`` (``lambda >= 0``, the two knees' 2x2
    linear complementarity problem solved exactly) make ``c + dt dc >= 0`` (and push a
@@ -115,38 +116,46 @@ def _trig(q, trig):
 
 
 @njit(cache=True)
-def _cholesky_solve(m, rhs, chol, out):
-    """``out = m^-1 rhs`` for SPD ``m`` (6x6), through its Cholesky factor ``chol``."""
-    n = 6
-    for i in range(n):
-        for j in range(i + 1):
-            s = m[i, j]
-            for k in range(j):
-                s -= chol[i, k] * chol[j, k]
-            if i == j:
-                chol[i, i] = math.sqrt(s) if s > 0.0 else np.nan
-            else:
-                chol[i, j] = s / chol[j, j]
-    _solve_factored(chol, rhs, out)
+def solve(m, rhs, out):
+    """``out = m^-1 rhs`` for the chain's mass matrix, by its structure: the hip's x-z
+    block is diagonal, each leg couples only its thigh and shank, and the legs meet only
+    through the hip. Each leg's 2x2 block is eliminated into the hip's (a Schur
+    complement), the 2x2 hip system solved, and the legs back-substituted: about 60
+    flops, against some 150 and six square roots for a dense Cholesky solve."""
+    s00, s01, s11 = m[0, 0], 0.0, m[1, 1]
+    r0, r1 = rhs[0], rhs[1]
+    for leg in range(2):
+        t, sh = 2 + leg, 4 + leg
+        jt, js, k = m[t, t], m[sh, sh], m[t, sh]
+        inv = 1.0 / (jt * js - k * k)
+        pt, qt, ps, qs = m[0, t], m[1, t], m[0, sh], m[1, sh]
+        # V = D^-1 P with P = [[pt, qt], [ps, qs]]; u = D^-1 (f_t, f_s)
+        v00 = inv * (js * pt - k * ps)
+        v01 = inv * (js * qt - k * qs)
+        v10 = inv * (jt * ps - k * pt)
+        v11 = inv * (jt * qs - k * qt)
+        u0 = inv * (js * rhs[t] - k * rhs[sh])
+        u1 = inv * (jt * rhs[sh] - k * rhs[t])
+        s00 -= pt * v00 + ps * v10
+        s01 -= pt * v01 + ps * v11
+        s11 -= qt * v01 + qs * v11
+        r0 -= pt * u0 + ps * u1
+        r1 -= qt * u0 + qs * u1
+        out[t], out[sh] = u0, u1  # the legs' accelerations without the hip's, for now
+        out[6 + 4 * leg], out[7 + 4 * leg], out[8 + 4 * leg], out[9 + 4 * leg] = v00, v01, v10, v11
+    det = s00 * s11 - s01 * s01
+    ax = (s11 * r0 - s01 * r1) / det
+    az = (s00 * r1 - s01 * r0) / det
+    out[0], out[1] = ax, az
+    for leg in range(2):
+        t, sh = 2 + leg, 4 + leg
+        v00, v01, v10, v11 = out[6 + 4 * leg], out[7 + 4 * leg], out[8 + 4 * leg], out[9 + 4 * leg]
+        out[t] -= v00 * ax + v01 * az
+        out[sh] -= v10 * ax + v11 * az
 
 
 @njit(cache=True)
-def _solve_factored(chol, rhs, out):
-    n = 6
-    for i in range(n):  # forward
-        s = rhs[i]
-        for k in range(i):
-            s -= chol[i, k] * out[k]
-        out[i] = s / chol[i, i]
-    for i in range(n - 1, -1, -1):  # back
-        s = out[i]
-        for k in range(i + 1, n):
-            s -= chol[k, i] * out[k]
-        out[i] = s / chol[i, i]
-
-
-@njit(cache=True)
-def _knee_limits(q, v, dt, erp, chol, w0, w1, tmp):
+def _knee_limits(q, v, dt, erp, m, w0, w1, tmp):
     """Apply the knees' limit impulses to ``v`` (in place): ``c = th_s - th_t >= 0``.
 
     Knee ``k``'s target is ``J_k v >= -c_k / dt`` (the flexion may reach 0 in this step,
@@ -163,10 +172,10 @@ def _knee_limits(q, v, dt, erp, chol, w0, w1, tmp):
     for k in range(6):
         tmp[k] = 0.0
     tmp[4], tmp[2] = 1.0, -1.0
-    _solve_factored(chol, tmp, w0)
+    solve(m, tmp, w0)
     tmp[4], tmp[2] = 0.0, 0.0
     tmp[5], tmp[3] = 1.0, -1.0
-    _solve_factored(chol, tmp, w1)
+    solve(m, tmp, w1)
     a00 = w0[4] - w0[2]
     a01 = w1[4] - w1[2]
     a11 = w1[5] - w1[3]
@@ -185,18 +194,19 @@ def _knee_limits(q, v, dt, erp, chol, w0, w1, tmp):
 
 @njit(cache=True)
 def _step(q, dq, tr, hf, anchor, obs, applied, hip_mass, params, inertial, xs, hs, dt,
-          f, m, b, chol, acc, w0, w1, tmp, trig):  # fmt: skip
-    """One physics step of one sub-env in place; False (nothing changed) on a blow-up."""
+          f, m, b, acc, w0, w1, tmp, trig):  # fmt: skip
+    """One physics step of one sub-env in place; False (nothing changed) on a blow-up.
+    ``acc``, ``w0``, ``w1``: scratch of 14 (the solver keeps its eliminations there)."""
     if not model_forces(q, dq, tr, hf, anchor, obs, applied, params, xs, hs, f, trig):
         return False
     dynamics(q, dq, trig, hip_mass, inertial, m, b)
     for k in range(6):
         tmp[k] = f[k] - b[k]
-    _cholesky_solve(m, tmp, chol, acc)
+    solve(m, tmp, acc)
     for k in range(6):
         dq[k] += dt * acc[k]
     if inertial[I_LIMIT] != 0.0:
-        _knee_limits(q, dq, dt, inertial[I_ERP], chol, w0, w1, tmp)
+        _knee_limits(q, dq, dt, inertial[I_ERP], m, w0, w1, tmp)
     for k in range(6):
         q[k] += dt * dq[k]
     return True
@@ -226,9 +236,9 @@ def _advance(q, dq, anchor, meas, applied, hip_mass, time, active, valid, torque
         ai[0], ai[1] = anchor[i, 0], anchor[i, 1]
         for c in range(meas.shape[1]):
             obs[c] = meas[i, c]
-        f, b, acc, w0, w1, tmp = (np.empty(6), np.empty(6), np.empty(6), np.empty(6),
-                                  np.empty(6), np.empty(6))  # fmt: skip
-        m, chol, trig = np.empty((6, 6)), np.empty((6, 6)), np.empty(8)
+        f, b, tmp = np.empty(6), np.empty(6), np.empty(6)
+        acc, w0, w1 = np.empty(14), np.empty(14), np.empty(14)  # the solver's scratch too
+        m, trig = np.empty((6, 6)), np.empty(8)
         t = time[i]
         ok = True
         for k in range(n_steps):
@@ -240,7 +250,7 @@ def _advance(q, dq, anchor, meas, applied, hip_mass, time, active, valid, torque
             for c in range(6):
                 tr[c] = torques[k, i, c]
             if not _step(qi, dqi, tr, hf, ai, obs, app, hip_mass[i], params, inertial, xs, hs,
-                         dt, f, m, b, chol, acc, w0, w1, tmp, trig):  # fmt: skip
+                         dt, f, m, b, acc, w0, w1, tmp, trig):  # fmt: skip
                 ok = False
                 break
             t += dt
