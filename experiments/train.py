@@ -8,20 +8,24 @@
 Run folder (Hydra's): config.yaml (resolved), invocations.jsonl (each start and resume,
 with any changed key), episodes.csv (one row per episode), logs/ (torchrl CSVLogger
 scalars), checkpoint.pt (every algo.checkpoint_every episodes: actor, critic with its EM
-statistics, optimiser, RNG states, episode counter, history; the one before it is kept
-as checkpoint.prev.pt), learning_curves.png, learned/ (walk.py's pictures and video of
-the final gains), first_walk/ (the same for the gains of the first passed walk test, if
-any), summary.json. The last stdout line is the summary JSON.
+statistics, optimiser, RNG states, episode counter, history, the result so far; the one
+before it is kept as checkpoint.prev.pt), learning_curves.png, and a folder of walk.py's
+pictures and video for each controller: result/ (the run's result: the best controller
+by the walk test and the pushes, see cpgrl.algos.cpg_actor_critic.AlgoConfig),
+first_walk/ (the first that passed the walk test) and final/ (the last); summary.json
+(the evaluation protocol's numbers for each). The last stdout line is the summary JSON.
+The run ends when its result has settled (held for algo.settle_after walk tests), or at
+algo.episodes with algo.stop_when_settled=false.
 
 A fresh run refuses a folder that holds a run already. ``resume=true`` continues the
 run exactly as if it had not been interrupted, with the run's own saved config: only
-``algo.episodes`` (to extend or shorten the budget) may be changed on the command line.
+``algo.episodes`` (to extend or shorten the budget) and ``algo.stop_when_settled`` (to go
+on past a settled result) may be changed on the command line.
 """
 
 from __future__ import annotations
 
 import csv
-import dataclasses
 import io
 import logging
 import sys
@@ -61,13 +65,14 @@ from cpgrl.viz.curves import learning_curves, read_episodes  # noqa: E402
 log = logging.getLogger("train")
 
 # keys that may differ from the run's own config on resume (the budget)
-RESUMABLE = ("algo.episodes",)
+RESUMABLE = ("algo.episodes", "algo.stop_when_settled")
 METHOD = "cpg_actor_critic"
 
 COLUMNS = ["episode", "return", "distance_m", "episode_length_s", "fell", "blew_up", "td_error", "units",
            "produced", "deleted", "q_mean", "dq_du_norm", "noise_sigma",
            *[f"a{i}" for i in range(1, 9)],
-           "eval_walks", "eval_distance_m", "eval_speed_mps", "eval_time_s", "wall_s"]  # fmt: skip
+           "eval_walks", "eval_distance_m", "eval_speed_mps", "eval_time_s", "eval_push_forward_ns",
+           "eval_push_backward_ns", "result_episode", "wall_s"]  # fmt: skip
 
 
 def write_episodes(path: Path, rows: list[dict]) -> None:
@@ -127,12 +132,6 @@ def main(dcfg: DictConfig) -> None:
         raise SystemExit(f"train.py: {err}") from None
 
 
-def final_evaluation(cfg: TrainRunConfig, gains: list[float]) -> dict:
-    """The evaluation protocol (cpgrl.evaluate) on one controller: its flat numbers."""
-    actor = FeedbackActor(ActorConfig(gains=gains))
-    return eval_summary(evaluate_controller(cfg.env, cfg.cpg, actor, cfg.evaluation, cfg.criterion))
-
-
 def run(dcfg: DictConfig) -> None:
     t_start = time.perf_counter()
     out = run_folder()
@@ -176,37 +175,58 @@ def run(dcfg: DictConfig) -> None:
         )
         bar.update(1)
 
-    result = train(state, cfg.algo, cfg.criterion, logger=logger, progress=progress,
-                   checkpoint=lambda s: save_checkpoint(ckpt, s, cfg_yaml))  # fmt: skip
+    result = train(state, cfg.algo, cfg.criterion, cfg.evaluation, logger=logger,
+                   progress=progress, checkpoint=lambda s: save_checkpoint(ckpt, s, cfg_yaml))  # fmt: skip
     bar.close()
     episodes_file.close()
 
-    # --- evaluate and save
+    # --- evaluate and save: the result, the first passing and the final controller
     fault_point("final_eval")
     learning_curves(
         read_episodes(out / "episodes.csv"), out / "learning_curves.png", result["episodes_to_walk"]
     )
-    learned = out / "learned"
-    learned.mkdir(exist_ok=True)
-    walk_cfg = WalkRunConfig(env=cfg.env, cpg=cfg.cpg, actor=ActorConfig(gains=result["final_gains"]),
-                             criterion=cfg.criterion, video=cfg.video, seed=cfg.seed)  # fmt: skip
-    run_walk(walk_cfg, learned)
-    if result["first_walk_gains"] is not None:  # the learning is not monotone: draw both
-        (out / "first_walk").mkdir(exist_ok=True)
-        run_walk(dataclasses.replace(walk_cfg, actor=ActorConfig(gains=result["first_walk_gains"])),
-                 out / "first_walk")  # fmt: skip
+    res = result["result"]
+    controllers = {
+        "result": None if res is None else (res["gains"], res["w_act"], res["evaluation"]),
+        "first_walk": None if result["first_walk_gains"] is None
+        else (result["first_walk_gains"], result["first_walk_w_act"], None),
+        "final": (result["final_gains"], result["final_w_act"], None),
+    }  # fmt: skip
+    evaluations = {}
+    for name, ctrl in controllers.items():
+        if ctrl is None:
+            evaluations[name] = None
+            continue
+        gains, w_act, known = ctrl
+        actor = ActorConfig(gains=gains, w_act=w_act)
+        evaluations[name] = known or eval_summary(evaluate_controller(
+            cfg.env, cfg.cpg, FeedbackActor(actor), cfg.evaluation, cfg.criterion))  # fmt: skip
+        (out / name).mkdir(exist_ok=True)
+        run_walk(WalkRunConfig(env=cfg.env, cpg=cfg.cpg, actor=actor, criterion=cfg.criterion,
+                               video=cfg.video, seed=cfg.seed), out / name)  # fmt: skip
+    last = [m for m in result["history"] if m.get("eval_walks") is not None
+            and m["episode"] >= result["episodes"] - 500]  # fmt: skip
     summary = {
         "method": METHOD,
         "walked": result["walked"],
         "episodes_to_walk": result["episodes_to_walk"],
         "episodes": result["episodes"],
+        "stopped_early": result["stopped_early"],
+        "settled": result["settled"],
+        # full precision: a replay of any of them is exact
+        "result_gains": None if res is None else res["gains"],
+        "result_w_act": None if res is None else res["w_act"],
+        "result_episode": None if res is None else res["episode"],
+        "first_walk_gains": result["first_walk_gains"],
+        "first_walk_w_act": result["first_walk_w_act"],
         "final_gains": result["final_gains"],
-        "first_walk_gains": result["first_walk_gains"],  # full precision: a replay is exact
+        "final_w_act": result["final_w_act"],
         # the evaluation protocol (cpgrl.evaluate) on each controller
-        "final": final_evaluation(cfg, result["final_gains"]),
-        "first_walk": None
-        if result["first_walk_gains"] is None
-        else final_evaluation(cfg, result["first_walk_gains"]),
+        **evaluations,
+        "walk_tests_last_500": {
+            "passed": sum(bool(m["eval_walks"]) for m in last),
+            "of": len(last),
+        },  # fmt: skip
         "seed": cfg.seed,
         "wall_s": round(time.perf_counter() - t_start, 1),
         "run_dir": str(out),

@@ -5,7 +5,8 @@
 
 Writes config.yaml, episodes.csv (one row per candidate episode), checkpoint.pt (the
 CMA-ES state at the end: a run takes about a minute, so there is no resume), summary.json,
-and learned/ (walk.py's pictures of the final mean); the last stdout line is the summary.
+and final/ (walk.py's pictures of the final mean: CMA-ES's result); the last stdout line is
+the summary.
 """
 
 from __future__ import annotations
@@ -64,7 +65,7 @@ def run(dcfg: DictConfig) -> None:
         writer.writeheader()
         writer.writerows(result["history"])
     torch.save(result["state"], out / "checkpoint.pt")  # the CMA-ES object itself (pickled)
-    learned = out / "learned"
+    learned = out / "final"
     learned.mkdir(exist_ok=True)
     final = ActorConfig(gains=result["final_gains"])
     run_walk(WalkRunConfig(env=cfg.env, cpg=cfg.cpg, actor=final, criterion=cfg.criterion,
@@ -73,7 +74,8 @@ def run(dcfg: DictConfig) -> None:
                                      cfg.criterion)  # fmt: skip
     summary = {"method": "cmaes", "walked": result["walked"], "episodes_to_walk": result["episodes_to_walk"],
                "episodes": result["episodes"], "final_gains": result["final_gains"],
-               "final": eval_summary(evaluation), "seed": cfg.seed,
+               "result_gains": result["final_gains"], "first_walk_gains": result["first_walk_gains"],
+               "final": eval_summary(evaluation), "result": eval_summary(evaluation), "seed": cfg.seed,
                "wall_s": round(time.perf_counter() - t0, 1), "run_dir": str(out)}  # fmt: skip
     finish(out, summary)
 

@@ -198,3 +198,33 @@ def test_a_critic_of_another_kind_slots_into_the_loss():
                                   actor.gains)  # fmt: skip
     want = -torch.einsum("i,gis,ts->g", g, actor.basis, td["sensors"]) / len(td)
     torch.testing.assert_close(grad, want)
+
+
+def test_the_result_is_tracked_and_the_run_ends_when_it_settles():
+    """From Taga's gains the first walk test passes: that controller is ranked by the
+    pushes and becomes the result; three more passing tests that do not beat it settle
+    it, and the run stops there."""
+    from cpgrl.evaluate import EvalConfig
+    from cpgrl.gait import WalkCriterion
+
+    algo = AlgoConfig(episodes=200, eval_every=2, eval_min_gap=10**6, result_every=1000,
+                      settle_after=3, noise_sigma=0.05, actor_lr=1e-4)  # fmt: skip
+    state = build(VirtualEnvConfig(episode_s=0.5, backend="native"), CPGConfig(),
+                  ActorConfig(preset="taga"), CriticConfig(), algo, seed=0)  # fmt: skip
+    crit = WalkCriterion(duration_s=4.0, window_s=2.0, min_touchdowns=1)
+    out = train(state, algo, crit, EvalConfig(push_impulses_ns=[20.0], long_s=4.0))
+    # the first episode reaches its time limit: a walk test right after it
+    assert out["episodes_to_walk"] == 1
+    res = out["result"]
+    assert res["episode"] == 1 and res["score"][0] == 1
+    assert res["evaluation"]["walks"] and res["gains"] == state.first_walk_gains
+    # then a test every 2 episodes (after episodes 2, 4, 6) holds it
+    assert out["settled"]["episode"] == 6 and out["settled"]["result_episode"] == 1
+    assert out["stopped_early"] and out["episodes"] == 6
+    # without the early stop the run goes on and still records where it settled
+    algo2 = AlgoConfig(**{**algo.__dict__, "stop_when_settled": False, "episodes": 12})
+    state2 = build(VirtualEnvConfig(episode_s=0.5, backend="native"), CPGConfig(),
+                   ActorConfig(preset="taga"), CriticConfig(), algo2, seed=0)  # fmt: skip
+    out2 = train(state2, algo2, crit, EvalConfig(push_impulses_ns=[20.0], long_s=4.0))
+    assert out2["episodes"] == 12 and not out2["stopped_early"]
+    assert out2["settled"]["episode"] == 6

@@ -37,14 +37,15 @@ def test_train_writes_run_folder_and_resumes(tmp_path):
         raise AssertionError(f"summary.json holds {token}: not JSON")
 
     json.loads((tmp_path / "summary.json").read_text(), parse_constant=no_nan)
-    json.loads((tmp_path / "learned" / "metrics.json").read_text(), parse_constant=no_nan)
+    json.loads((tmp_path / "final" / "metrics.json").read_text(), parse_constant=no_nan)
     assert summary["final"]["stride_period_s"] is None  # the tiny run's gait has no strides: null
     for name in (
         "config.yaml",
         "episodes.csv",
         "checkpoint.pt",
         "learning_curves.png",
-        "learned/gait.png",
+        "final/gait.png",
+        "result/gait.png",
     ):
         assert (tmp_path / name).stat().st_size > 0, name
     first = rows(tmp_path / "episodes.csv")

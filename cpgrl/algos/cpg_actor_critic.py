@@ -31,7 +31,7 @@ from cpgrl.algos.critics import Critic, CriticConfig, make_critic
 from cpgrl.cpg.feedback import ActorConfig, FeedbackActor
 from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
-from cpgrl.evaluate import evaluate_walk
+from cpgrl.evaluate import EvalConfig, evaluate_walk
 from cpgrl.gait import WalkCriterion
 from cpgrl.validation import check_choice, check_float, check_int
 
@@ -64,6 +64,15 @@ class AlgoConfig:
             the paper's loop) rolls out one episode at a time.
         eval_every: run the walk test every this many episodes, and also after any
             episode that reaches the time limit (at most once per ``eval_min_gap``).
+        result_every: a controller that passes the walk test is also put through the push
+            protocol (``cpgrl.evaluate``) at its first pass and then at most every this
+            many episodes: the run's *result* is the best controller so far by the walk
+            test, then the pushes it survives (the largest each way, summed), then the
+            walk test's distance; ties keep the earlier.
+        settle_after: a walking result that has held (not been beaten) for this many walk
+            tests in a row is *settled*: the run records the episode and that result.
+        stop_when_settled: end training there (False: run the whole budget; the settled
+            point and result are recorded either way).
         stop_on_walk: end training at the first passed walk test.
         checkpoint_every: call the checkpoint callback every this many episodes.
     """
@@ -81,8 +90,11 @@ class AlgoConfig:
     critic_warmup: int = 0
     episodes_per_update: int = 1
     rollout_batch: int = 1
-    eval_every: int = 100
+    eval_every: int = 10
     eval_min_gap: int = 10
+    result_every: int = 100
+    settle_after: int = 20
+    stop_when_settled: bool = True
     stop_on_walk: bool = False
     checkpoint_every: int = 50
 
@@ -102,6 +114,8 @@ class AlgoConfig:
         check_int("algo.rollout_batch", self.rollout_batch, 1)
         check_int("algo.eval_every", self.eval_every, 1)
         check_int("algo.eval_min_gap", self.eval_min_gap, 0)
+        check_int("algo.result_every", self.result_every, 1)
+        check_int("algo.settle_after", self.settle_after, 1)
         check_int("algo.checkpoint_every", self.checkpoint_every, 1)
         if self.episodes_per_update % self.rollout_batch:
             raise ValueError(
@@ -204,6 +218,10 @@ class TrainState:
     first_walk: int | None = None
     first_walk_gains: list | None = None
     last_eval: int = -(10**9)
+    result: dict | None = None  # {"episode", "score", "actor": state dict, "evaluation"}
+    first_walk_actor: dict | None = None
+    held: int = 0  # walk tests in a row that did not beat a walking result
+    settled: dict | None = None  # {"episode", "result_episode"}: where the result settled
 
     def state_dict(self) -> dict:
         return {
@@ -224,6 +242,10 @@ class TrainState:
             "first_walk": self.first_walk,
             "first_walk_gains": self.first_walk_gains,
             "last_eval": self.last_eval,
+            "result": self.result,
+            "first_walk_actor": self.first_walk_actor,
+            "held": self.held,
+            "settled": self.settled,
         }
 
     def load_state_dict(self, sd: dict) -> None:
@@ -242,6 +264,10 @@ class TrainState:
         self.first_walk = sd["first_walk"]
         self.first_walk_gains = sd.get("first_walk_gains")
         self.last_eval = sd["last_eval"]
+        self.result = sd["result"]
+        self.first_walk_actor = sd["first_walk_actor"]
+        self.held = sd["held"]
+        self.settled = sd["settled"]
 
 
 def build(env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, actor_cfg: ActorConfig,
@@ -263,6 +289,7 @@ def train(
     state: TrainState,
     algo: AlgoConfig,
     criterion: WalkCriterion | None = None,
+    protocol: EvalConfig | None = None,
     logger=None,
     progress: Callable[[dict], None] | None = None,
     checkpoint: Callable[[TrainState], None] | None = None,
@@ -273,7 +300,8 @@ def train(
         state: from :func:`build` (or resumed with ``state.load_state_dict``).
         algo: :class:`AlgoConfig` (the walk tests run on the state's env: its config and
             its basic CPG, given once when the env was built).
-        criterion: the walk criterion.
+        criterion: the walk criterion; protocol: the evaluation protocol (pushes) that
+            ranks the walking controllers for the result.
         logger: a TorchRL logger (``log_scalar(name, value, step)``), optional.
         progress: called with each episode's metrics.
         checkpoint: called with the state every ``algo.checkpoint_every`` episodes and at
@@ -281,10 +309,14 @@ def train(
 
     Returns:
         ``{"walked", "episodes_to_walk", "episodes", "final_gains", "first_walk_gains",
-        "history"}`` (the learning is not monotone: a run that walked may stop walking
-        later, so the gains of the first passed test are kept).
+        "result", "settled", "stopped_early", "history"}``: the learning is not
+        monotone (a run that walked may stop walking later), so the first passing
+        controller and the run's result (the best by the evaluation, see
+        :class:`AlgoConfig`) are kept beside the final one. ``result`` is ``{"episode",
+        "gains", "w_act", "evaluation", "score"}`` (None if no walk test ran).
     """
     criterion = criterion or WalkCriterion()
+    protocol = protocol or EvalConfig()
     env, actor, critic = state.env, state.actor, state.critic
     loss_fn = CPGActorLoss(actor, critic, algo.grad_normalize, algo.grad_at)
     policy = exploration_policy(actor, state.noise)
@@ -309,7 +341,7 @@ def train(
             if state.episode >= algo.episodes:
                 break
             t1 = time.perf_counter()
-            m = _learn(state, algo, loss_fn, policy, td, criterion, any_survived)
+            m = _learn(state, algo, loss_fn, policy, td, criterion, protocol, any_survived)
             m["wall_s"] = wall_rollout + time.perf_counter() - t1
             state.history.append(m)
             state.episode += 1
@@ -321,28 +353,53 @@ def train(
                             logger.log_scalar(k, fv, step=m["episode"])
             if progress is not None:
                 progress(m)
-            if algo.stop_on_walk and state.first_walk is not None:
+            if _should_stop(state, algo):
                 break
         # checkpoints only between batches (a resumed run then re-rolls nothing)
         every = algo.checkpoint_every
         if checkpoint is not None and state.episode // every > start // every:
             checkpoint(state)
-        if algo.stop_on_walk and state.first_walk is not None:
+        if _should_stop(state, algo):
             break
     if checkpoint is not None:
         checkpoint(state)
+    result = None
+    if state.result is not None:
+        r = state.result
+        result = {"episode": r["episode"], "score": r["score"], "evaluation": r["evaluation"],
+                  "gains": [float(g) for g in r["actor"]["gains"]],
+                  "w_act": r["actor"]["w_act"].tolist() if algo_learns_w(state) else None}  # fmt: skip
     return {
         "walked": state.first_walk is not None,
         "episodes_to_walk": state.first_walk,
         "episodes": state.episode,
         "final_gains": [float(g) for g in actor.gains.detach()],
+        "final_w_act": actor.w_act.detach().tolist() if algo_learns_w(state) else None,
         "first_walk_gains": state.first_walk_gains,
+        "first_walk_w_act": (
+            state.first_walk_actor["w_act"].tolist()
+            if algo_learns_w(state) and state.first_walk_actor
+            else None
+        ),  # fmt: skip
+        "result": result,
+        "settled": state.settled,
+        "stopped_early": _should_stop(state, algo) and state.episode < algo.episodes,
         "history": state.history,
     }
 
 
+def algo_learns_w(state: TrainState) -> bool:
+    return bool(state.actor.config.learn_w_act)
+
+
+def _should_stop(state: TrainState, algo: AlgoConfig) -> bool:
+    if algo.stop_on_walk and state.first_walk is not None:
+        return True
+    return algo.stop_when_settled and state.settled is not None
+
+
 def _learn(state: TrainState, algo: AlgoConfig, loss_fn: CPGActorLoss, policy, td,
-           criterion: WalkCriterion, batch_survived: bool) -> dict:  # fmt: skip
+           criterion: WalkCriterion, protocol: EvalConfig, batch_survived: bool) -> dict:  # fmt: skip
     """Learn from one rolled-out episode: the critic's pass, the actor's gradient (and
     step, at the end of an ``episodes_per_update`` group), the walk test when due (at
     the end of a batch of rollouts: when it crossed a multiple of ``eval_every``, or
@@ -393,8 +450,63 @@ def _learn(state: TrainState, algo: AlgoConfig, loss_fn: CPGActorLoss, policy, t
         state.last_eval = ep
         m.update(eval_walks=ev["walks"], eval_distance_m=ev["distance_m"],
                  eval_speed_mps=ev["mean_speed_mps"], eval_time_s=ev["time_survived_s"])  # fmt: skip
-        if ev["walks"] and state.first_walk is None:
+        first = ev["walks"] and state.first_walk is None
+        if first:
             state.first_walk = ep + 1  # episodes of learning before the passed test
             state.first_walk_gains = [float(g) for g in actor.gains.detach()]
+            state.first_walk_actor = _actor_copy(actor)
             log.info("walks after %d episodes: gains %s", ep + 1, actor.gains.tolist())
+        _track_result(state, algo, ev, first, ep, criterion, protocol, m)
     return m
+
+
+def _actor_copy(actor: FeedbackActor) -> dict:
+    return {"gains": actor.gains.detach().clone(), "w_act": actor.w_act.detach().clone()}
+
+
+def _track_result(state, algo, ev, first, ep, criterion, protocol, m) -> None:
+    """Keep the run's result: the best controller by the walk test, then the pushes it
+    survives, then the walk test's distance (ties keep the earlier); count how long a
+    walking result has held."""
+    from cpgrl.evaluate import evaluate_controller
+
+    res = state.result
+    walking_result = res is not None and res["score"][0] == 1
+    if ev["walks"]:
+        due = first or not walking_result or (ep + 1) % algo.result_every < algo.rollout_batch
+        if not due:  # a walking controller, but not ranked this time
+            _held(state, algo, ep)
+            return
+        full = evaluate_controller(state.env.config, state.env.cpg_config, state.actor,
+                                   protocol, criterion)  # fmt: skip
+        fwd = full["largest_push_forward_ns"] or 0.0
+        back = full["largest_push_backward_ns"] or 0.0
+        score = [1, fwd + back, ev["distance_m"]]
+        m.update(eval_push_forward_ns=fwd, eval_push_backward_ns=back)
+        evaluation = full
+    else:
+        score = [0, 0.0, ev["time_survived_s"]]
+        evaluation = None
+    if res is None or tuple(score) > tuple(res["score"]):
+        state.result = {"episode": ep + 1, "score": score, "actor": _actor_copy(state.actor),
+                        "evaluation": None if evaluation is None else _flat(evaluation)}  # fmt: skip
+        state.held = 0
+        m["result_episode"] = ep + 1
+    else:
+        _held(state, algo, ep)
+
+
+def _held(state, algo, ep) -> None:
+    if state.result is None or state.result["score"][0] != 1:
+        return
+    state.held += 1
+    if state.held >= algo.settle_after and state.settled is None:
+        state.settled = {"episode": ep + 1, "result_episode": state.result["episode"],
+                         "result_gains": [float(g) for g in state.result["actor"]["gains"]],
+                         "result_evaluation": state.result["evaluation"]}  # fmt: skip
+
+
+def _flat(evaluation: dict) -> dict:
+    from cpgrl.evaluate import summary
+
+    return summary(evaluation)

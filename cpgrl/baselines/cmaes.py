@@ -99,7 +99,7 @@ def run_cmaes(
     es = cma.CMAEvolutionStrategy(x0, cfg.sigma0, opts)
     env = VirtualBipedEnv(dataclasses.replace(env_cfg, init_noise=0.0), cpg_cfg,
                           batch_size=(es.popsize,), seed=seed)  # fmt: skip
-    history, first_walk, n = [], None, 0
+    history, first_walk, first_walk_gains, n = [], None, None, 0
     while n < cfg.episodes and not (cfg.stop_on_walk and first_walk is not None):
         cands = es.ask()
         t0 = time.perf_counter()
@@ -130,10 +130,12 @@ def run_cmaes(
                            eval_speed_mps=ev["mean_speed_mps"], eval_time_s=ev["time_survived_s"])  # fmt: skip
         if ev["walks"] and first_walk is None:
             first_walk = n
+            first_walk_gains = [float(g) for g in actor.gains.detach()]
     return {
         "walked": first_walk is not None,
         "episodes_to_walk": first_walk,
         "episodes": n,
+        "first_walk_gains": first_walk_gains,
         "final_gains": [float(g) for g in np.clip(es.mean, -cfg.bound, cfg.bound)],
         "history": history,
         "state": {"es": es, "episodes": n, "first_walk": first_walk},  # picklable, for a checkpoint

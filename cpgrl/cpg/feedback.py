@@ -32,7 +32,8 @@ class ActorConfig:
         random_scale: half-width of the ``random_small`` draw, in this model's scale
             (the paper's "small random values"; the paper's scale is 1/10 of this one).
         seed: seed of the ``random_small`` draw.
-        learn_w_act: also learn the 12x12 ``W_act`` (starts at zero).
+        learn_w_act: also learn the 12x12 ``W_act``.
+        w_act: its initial value (``None``: zero), e.g. a learned one replayed.
         gain_box: the learned gains are clipped to ``[-gain_box, gain_box]``.
     """
 
@@ -41,6 +42,7 @@ class ActorConfig:
     random_scale: float = 0.5
     seed: int = 0
     learn_w_act: bool = False
+    w_act: list[list[float]] | None = None
     gain_box: float = 10.0
 
     def __post_init__(self):
@@ -50,6 +52,12 @@ class ActorConfig:
         check_float("actor.gain_box", self.gain_box, 0.0, lo_open=True)
         if self.gains is not None:
             initial_gains(self)  # wrong length or a non-finite gain: refused here, up front
+        if self.w_act is not None:
+            w = torch.as_tensor(self.w_act, dtype=torch.float64)
+            if w.shape != (matsuoka.N_NEURONS, matsuoka.N_NEURONS) or not torch.isfinite(w).all():
+                raise ValueError(
+                    f"actor.w_act must be a finite 12x12 matrix, got shape {tuple(w.shape)}"
+                )
 
 
 def initial_gains(config: ActorConfig) -> torch.Tensor:
@@ -88,6 +96,8 @@ class FeedbackActor(nn.Module):
         self.config = config or ActorConfig()
         self.gains = nn.Parameter(initial_gains(self.config))
         w_act = torch.zeros(matsuoka.N_NEURONS, matsuoka.N_NEURONS)
+        if self.config.w_act is not None:
+            w_act = torch.as_tensor(self.config.w_act, dtype=torch.float32)
         if self.config.learn_w_act:
             self.w_act = nn.Parameter(w_act)
         else:
