@@ -13,6 +13,8 @@ from cpgrl.algos.cpg_actor_critic import (
     CPGActorLoss,
     FlexorNoise,
     build,
+    fisher,
+    natural_step,
     train,
 )
 from cpgrl.algos.critics import CriticConfig, NGnetCritic
@@ -73,10 +75,11 @@ def test_noise_mirrors_flexor_and_extensor():
     assert out.std() > 0.2
 
 
-def small_run(tmp_episodes, seed=0):
+def small_run(tmp_episodes, seed=0, name="cpg_actor_critic"):
     algo = AlgoConfig(
-        episodes=tmp_episodes, optimizer="adam", actor_lr=0.05, eval_every=4, eval_min_gap=100
-    )
+        name=name, episodes=tmp_episodes, optimizer="adam", actor_lr=0.05, eval_every=4,
+        eval_min_gap=100, episodes_per_update=2 if name == "cpg_nac" else 1,
+    )  # fmt: skip
     env = VirtualEnvConfig(episode_s=1.0)
     state = build(
         env, CPGConfig(), ActorConfig(seed=seed), CriticConfig(features=REDUCED_DELTA), algo, seed
@@ -88,17 +91,20 @@ def strip(history):
     return [{k: v for k, v in m.items() if k != "wall_s"} for m in history]
 
 
-def test_resume_reproduces_the_uninterrupted_run():
+@pytest.mark.parametrize("name", ["cpg_actor_critic", "cpg_nac"])
+def test_resume_reproduces_the_uninterrupted_run(name):
+    """Interrupted after 3 episodes (for cpg_nac mid-update: its Fisher sum is saved)."""
     from cpgrl.gait import WalkCriterion
 
     crit = WalkCriterion(duration_s=1.0, window_s=0.5, min_touchdowns=0)
-    full, algo = small_run(6)
+    full, algo = small_run(6, name=name)
     whole = train(full, algo, crit)
-    part, algo3 = small_run(6)
+    part, algo3 = small_run(6, name=name)
     algo3.episodes = 3
     train(part, algo3, crit)
     saved = part.state_dict()
-    resumed, algo6 = small_run(6, seed=0)
+    assert (saved["fisher"] is not None) == (name == "cpg_nac")
+    resumed, algo6 = small_run(6, seed=0, name=name)
     torch.manual_seed(123)  # the checkpoint, not the process, must fix the randomness
     resumed.load_state_dict(saved)
     out = train(resumed, algo6, crit)
@@ -228,3 +234,38 @@ def test_the_result_is_tracked_and_the_run_ends_when_it_settles():
     out2 = train(state2, algo2, crit, EvalConfig(push_impulses_ns=[20.0], long_s=4.0))
     assert out2["episodes"] == 12 and not out2["stopped_early"]
     assert out2["settled"]["episode"] == 6
+
+
+@pytest.mark.parametrize("learn_w_act", [False, True])
+def test_fisher_is_the_closed_form_of_the_linear_actor(learn_w_act):
+    """u_flexor_i = sum_gs basis[g, 2i, s] S_s a_g + sum_m W_act[2i, m] y_m is linear in
+    psi = (a, W_act): J_t is the basis contracted with S_t (and y_t in W_act's flexor rows),
+    and F = (1/T) sum_t J_t^T J_t."""
+    actor = FeedbackActor(ActorConfig(preset="random_small", seed=2, learn_w_act=learn_w_act))
+    td = fake_batch(t=9, seed=3)
+    s, y = td["sensors"].double(), td["cpg", "y"].double()
+    basis = actor.basis.double()[:, 0::2, :]  # (8, 6, 8)
+    j = torch.einsum("gis,ts->tig", basis, s)  # (T, 6, 8)
+    if learn_w_act:
+        jw = torch.zeros(len(td), 6, 12, 12, dtype=torch.float64)
+        for i in range(6):
+            jw[:, i, 2 * i, :] = y
+        j = torch.cat([j, jw.reshape(len(td), 6, 144)], dim=-1)
+    want = torch.einsum("tip,tiq->pq", j, j) / len(td)
+    torch.testing.assert_close(fisher(actor, td), want, rtol=1e-5, atol=1e-6)
+
+
+def test_the_natural_step_has_its_length_in_the_fisher_metric():
+    """dpsi = c F^-1 g with sqrt(dpsi^T F dpsi) = natural_step (no damping)."""
+    actor = FeedbackActor(ActorConfig(preset="random_small", seed=2))
+    td = fake_batch(t=40, seed=4)
+    f = fisher(actor, td)
+    g = torch.randn(8, dtype=torch.float64, generator=torch.Generator().manual_seed(5))
+    actor.gains.grad = (-g).float()  # the loss gradient is minus the ascent direction
+    before = actor.gains.detach().double().clone()
+    algo = AlgoConfig(name="cpg_nac", natural_step=0.07, fisher_damping=0.0)
+    natural_step(actor, f, algo)
+    d = actor.gains.detach().double() - before
+    assert float(torch.sqrt(d @ f @ d)) == pytest.approx(0.07, rel=1e-4)
+    nat = torch.linalg.solve(f, g)
+    assert float(torch.nn.functional.cosine_similarity(d, nat, dim=0)) > 1 - 1e-5

@@ -412,3 +412,24 @@ def test_the_same_sample_repeated_under_forgetting_keeps_its_target():
             worst = max(worst, abs(float(net(x0[None])[0, 0]) - 0.7) / 0.7)
     assert worst < 0.01
     assert float(torch.linalg.cond(net.c[net.alive]).max()) < 1e9
+
+
+@pytest.mark.parametrize("production", ["fixed", "neighbour"])
+def test_a_produced_unit_takes_the_configured_shape(production):
+    """fixed: Sigma = diag(init_width^2); neighbour: the covariance of the unit most
+    responsible for the sample, as it was before the update."""
+    cfg = NGnetConfig(max_units=4, init_width=0.2, produce_error=0.2, production=production)
+    net = NGnet(2, 1, cfg)
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(400, 2, generator=g, dtype=D64) * torch.tensor([0.05, 0.6], dtype=D64)
+    net.update_many(x, torch.zeros(400, 1, dtype=D64))  # one unit, wide along x_1
+    assert net.n_units == 1
+    j = int(torch.nonzero(net.alive)[0])
+    cov_j = torch.linalg.inv(net.prec[j]).clone()
+    assert cov_j[1, 1] > 4 * 0.2**2  # it has learned its own shape
+    d = net.update(torch.tensor([0.5, 0.0], dtype=D64), torch.tensor([3.0], dtype=D64))
+    assert d["produced"] == 1
+    i = int(torch.nonzero(net.alive & (torch.arange(4) != j))[0])
+    want = cov_j if production == "neighbour" else torch.diag(torch.tensor([0.04, 0.04], dtype=D64))
+    # the production, then the sample's own EM step on the new unit, which moves little
+    torch.testing.assert_close(torch.linalg.inv(net.prec[i]), want, rtol=0.05, atol=1e-4)

@@ -43,6 +43,12 @@ class AlgoConfig:
     """The learner's choices (the 2002 paper leaves them open; see docs/learning.md).
 
     Args:
+        name: ``"cpg_actor_critic"`` (the paper's: the actor ascends ``sum_t dQ/du .
+            du/dpsi`` with a torch optimiser) or ``"cpg_nac"`` (the natural-gradient
+            CPG-actor-critic of Nakamura, Mori, Sato & Ishii 2005/2007: the same
+            gradient preconditioned by the inverse Fisher information of the Gaussian
+            exploration on u, ``F = E[J^T J] / sigma^2`` with ``J = d mu_flexor / dpsi``,
+            and a step of fixed length ``natural_step`` in that metric).
         episodes: the budget.
         gamma: discount per RL step (0.985 per 30 ms: a horizon of about 2 s).
         nstep: the critic's target: 1 is the paper's Sarsa, n > 1 the n-step return.
@@ -75,8 +81,14 @@ class AlgoConfig:
             point and result are recorded either way).
         stop_on_walk: end training at the first passed walk test.
         checkpoint_every: call the checkpoint callback every this many episodes.
+        natural_step: ``cpg_nac``'s step, ``sqrt(dpsi^T E[J^T J] dpsi)``: the RMS change
+            of the actor's mean flexor input per update (u units; the noise is
+            ``noise_sigma``).
+        fisher_damping: ``cpg_nac`` adds this times the mean of F's diagonal to F's
+            diagonal (directions the noise does not excite, e.g. W_act's extensor rows).
     """
 
+    name: str = "cpg_actor_critic"
     episodes: int = 3000
     gamma: float = 0.985
     nstep: int = 10
@@ -90,6 +102,8 @@ class AlgoConfig:
     critic_warmup: int = 0
     episodes_per_update: int = 1
     rollout_batch: int = 1
+    natural_step: float = 0.05
+    fisher_damping: float = 1e-3
     eval_every: int = 10
     eval_min_gap: int = 10
     result_every: int = 100
@@ -99,7 +113,10 @@ class AlgoConfig:
     checkpoint_every: int = 50
 
     def __post_init__(self):
+        check_choice("algo.name", self.name, ("cpg_actor_critic", "cpg_nac"))
         check_int("algo.episodes", self.episodes, 1)
+        check_float("algo.natural_step", self.natural_step, 0.0, lo_open=True)
+        check_float("algo.fisher_damping", self.fisher_damping, 0.0)
         check_float("algo.gamma", self.gamma, 0.0, 1.0, lo_open=True)
         check_int("algo.nstep", self.nstep, 1)
         check_float("algo.noise_sigma", self.noise_sigma, 0.0)
@@ -222,6 +239,7 @@ class TrainState:
     first_walk_actor: dict | None = None
     held: int = 0  # walk tests in a row that did not beat a walking result
     settled: dict | None = None  # {"episode", "result_episode"}: where the result settled
+    fisher: torch.Tensor | None = None  # cpg_nac: sum of E[J^T J] over the update's episodes
 
     def state_dict(self) -> dict:
         return {
@@ -246,6 +264,7 @@ class TrainState:
             "first_walk_actor": self.first_walk_actor,
             "held": self.held,
             "settled": self.settled,
+            "fisher": None if self.fisher is None else self.fisher.clone(),
         }
 
     def load_state_dict(self, sd: dict) -> None:
@@ -268,6 +287,7 @@ class TrainState:
         self.first_walk_actor = sd["first_walk_actor"]
         self.held = sd["held"]
         self.settled = sd["settled"]
+        self.fisher = sd["fisher"]
 
 
 def build(env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, actor_cfg: ActorConfig,
@@ -420,11 +440,21 @@ def _learn(state: TrainState, algo: AlgoConfig, loss_fn: CPGActorLoss, policy, t
         k = algo.episodes_per_update
         losses = loss_fn(td)
         (losses["loss_actor"] / k).backward()  # gradients accumulate over k episodes
+        if algo.name == "cpg_nac":
+            f = fisher(actor, td) / k
+            state.fisher = f if state.fisher is None else state.fisher + f
         if (ep - algo.critic_warmup + 1) % k == 0:
-            state.optimizer.step()
+            if algo.name == "cpg_nac":
+                lstats_nat = natural_step(actor, state.fisher, algo)
+                state.fisher = None
+            else:
+                state.optimizer.step()
+                lstats_nat = {}
             state.optimizer.zero_grad()
             actor.clip_()
         lstats = {k: float(losses[k]) for k in ("q_mean", "dq_du_norm")}
+        if (ep - algo.critic_warmup + 1) % k == 0:
+            lstats.update(lstats_nat)
     state.noise.sigma = max(algo.noise_min, state.noise.sigma * algo.noise_decay)
     # --- metrics
     hip_x = td["next", "hip_pos"][:, 0]
@@ -458,6 +488,46 @@ def _learn(state: TrainState, algo: AlgoConfig, loss_fn: CPGActorLoss, policy, t
             log.info("walks after %d episodes: gains %s", ep + 1, actor.gains.tolist())
         _track_result(state, algo, ev, first, ep, criterion, protocol, m)
     return m
+
+
+def _learned(actor: FeedbackActor) -> dict:
+    return {n: p for n, p in actor.named_parameters() if p.requires_grad}
+
+
+def fisher(actor: FeedbackActor, td: TensorDictBase) -> torch.Tensor:
+    """``E_t[J_t^T J_t]`` over a trajectory, ``J_t = d mu_flexor(S_t, y_t) / dpsi``
+    ``(6, P)`` (the exploration noise is on the six flexor inputs, the extensors
+    mirrored), the learned parameters flattened in ``named_parameters`` order: the
+    Fisher information of the Gaussian policy on u, times sigma^2."""
+    from torch.func import functional_call, jacrev
+
+    params = _learned(actor)
+
+    def mean_flexor(p):
+        return functional_call(actor, p, (td["sensors"], td["cpg", "y"]))[..., 0::2]
+
+    jac = jacrev(mean_flexor)(params)  # {name: (T, 6, *shape)}
+    j = torch.cat([v.reshape(v.shape[0], 6, -1) for v in jac.values()], dim=-1)  # (T, 6, P)
+    return torch.einsum("tip,tiq->pq", j.double(), j.double()) / len(j)
+
+
+def natural_step(actor: FeedbackActor, f: torch.Tensor, algo: AlgoConfig) -> dict:
+    """``psi += natural_step * F^-1 g / sqrt(g^T F^-1 g)`` with ``g`` the ascent direction
+    (minus the accumulated loss gradient) and ``F`` damped: a step of fixed length in
+    the Fisher metric. Returns its diagnostics."""
+    params = list(_learned(actor).values())
+    g = -torch.cat([p.grad.reshape(-1) for p in params]).double()
+    damp = algo.fisher_damping * float(torch.diagonal(f).mean()) + 1e-12
+    fd = f + damp * torch.eye(len(f), dtype=f.dtype)
+    nat = torch.linalg.solve(fd, g)
+    norm = float(torch.sqrt(torch.clamp(g @ nat, min=1e-30)))
+    step = algo.natural_step * nat / norm
+    with torch.no_grad():
+        i = 0
+        for p in params:
+            p.add_(step[i : i + p.numel()].reshape(p.shape).to(p.dtype))
+            i += p.numel()
+    return {"natural_gradient_norm": norm}
 
 
 def _actor_copy(actor: FeedbackActor) -> dict:

@@ -328,8 +328,8 @@ def state_ok(alive, s1, sx, l, b, w, syy, logdet_c, mu, prec, logdet_cov, sigma2
 # Layout of ``cfg`` for :func:`em_step` (built by ``online_em.step_config``).
 (C_SCHEDULE, C_LAM, C_A, C_C, C_LAM_START, C_TAU, C_ALPHA, C_VAR_FLOOR, C_RIDGE_EVERY,
  C_SIGMA2_INIT, C_SIGMA2_FLOOR, C_NEW_WEIGHT, C_PRODUCE_DISTANCE, C_PRODUCE_ERROR,
- C_DELETE_THRESHOLD, C_DELETE_PATIENCE, C_MAX_UNITS, C_RECURSIVE) = range(18)  # fmt: skip
-N_CFG = 18
+ C_DELETE_THRESHOLD, C_DELETE_PATIENCE, C_MAX_UNITS, C_RECURSIVE, C_PRODUCTION) = range(19)  # fmt: skip
+N_CFG = 19
 # what em_step reports besides success
 OK, ESTEP_NOT_FINITE, UNEXPLAINED_AT_CAPACITY, NOT_POSITIVE_DEFINITE, TARGET_NOT_FINITE = range(5)
 
@@ -372,27 +372,44 @@ def blank_unit(i, alive, age, low_count, s1, sx, c, l, logdet_c, b, syy, pending
 
 @njit(cache=True)
 def produce(x, y, eta, init_width, cfg, alive, age, low_count, s1, sx, c, l, logdet_c, b, syy,
-            pending, origin, w):  # fmt: skip
-    """A unit at ``(x, y)`` in the first free slot: origin and mu = x, Sigma =
-    diag(chi^2), W~ = (0, y), sigma^2 = sigma0^2, statistics of weight ``eta`` about its
-    origin (``C = w0 diag(chi^2, 1)``). Returns its index."""
+            pending, origin, w, shape_from, prec, logdet_cov):  # fmt: skip
+    """A unit at ``(x, y)`` in the first free slot: origin and mu = x, W~ = (0, y),
+    sigma^2 = sigma0^2, statistics of weight ``eta`` about its origin, and Sigma =
+    diag(chi^2) (``C = w0 diag(chi^2, 1)``), or, with ``shape_from = j``, unit ``j``'s
+    covariance (``C = w0 blockdiag(Sigma_j, 1)``: the new unit takes the shape of the
+    unit that would have explained the sample, so widths learned along the inputs that
+    carry no signal are not lost at every production). Returns its index."""
     i = 0
     while alive[i]:
         i += 1
     n, k, d = x.shape[0], x.shape[0] + 1, y.shape[0]
     w0 = max(eta * cfg[C_NEW_WEIGHT], 1e-12)
     s1[i] = w0
-    logdet = 0.0
     for a in range(k):
-        ca = w0 * (init_width[a] * init_width[a] if a < n else 1.0)
-        for bb in range(k):
-            c[i, a, bb] = l[i, a, bb] = 0.0
-        c[i, a, a] = ca
-        l[i, a, a] = 1.0 / ca
-        logdet += math.log(ca)
         for cc in range(d):
             b[i, cc, a] = 0.0
             w[i, cc, a] = 0.0
+    if shape_from >= 0:  # C_xx = w0 Sigma_j, L_xx = prec_j / w0
+        j = shape_from
+        for a in range(n):
+            for bb in range(n):
+                l[i, a, bb] = prec[j, a, bb] / w0
+        for a in range(k):
+            l[i, a, n] = l[i, n, a] = 0.0
+            c[i, a, n] = c[i, n, a] = 0.0
+        l[i, n, n] = 1.0 / w0
+        c[i, n, n] = w0
+        _invert_block(prec, j, c, i, n, w0)
+        logdet = k * math.log(w0) + logdet_cov[j]
+    else:
+        logdet = 0.0
+        for a in range(k):
+            ca = w0 * (init_width[a] * init_width[a] if a < n else 1.0)
+            for bb in range(k):
+                c[i, a, bb] = l[i, a, bb] = 0.0
+            c[i, a, a] = ca
+            l[i, a, a] = 1.0 / ca
+            logdet += math.log(ca)
     yy = 0.0
     for cc in range(d):
         b[i, cc, n] = w0 * y[cc]
@@ -408,6 +425,35 @@ def produce(x, y, eta, init_width, cfg, alive, age, low_count, s1, sx, c, l, log
     age[i] = 0
     low_count[i] = 0
     return i
+
+
+@njit(cache=True)
+def _invert_block(prec, j, c, i, n, scale):
+    """``c[i, :n, :n] = scale * prec[j]^-1`` (Gauss-Jordan on a copy; prec is SPD)."""
+    a = np.empty((n, 2 * n))
+    for r in range(n):
+        for q in range(n):
+            a[r, q] = prec[j, r, q]
+            a[r, n + q] = 1.0 if r == q else 0.0
+    for col in range(n):
+        piv = col
+        for r in range(col + 1, n):
+            if abs(a[r, col]) > abs(a[piv, col]):
+                piv = r
+        if piv != col:
+            for q in range(2 * n):
+                a[col, q], a[piv, q] = a[piv, q], a[col, q]
+        d = a[col, col]
+        for q in range(2 * n):
+            a[col, q] /= d
+        for r in range(n):
+            if r != col:
+                f = a[r, col]
+                for q in range(2 * n):
+                    a[r, q] -= f * a[col, q]
+    for r in range(n):
+        for q in range(n):
+            c[i, r, q] = scale * a[r, n + q]
 
 
 @njit(cache=True)
@@ -481,7 +527,7 @@ def em_step(x, y, init_width, cfg, t_buf, eta_buf, alive, age, low_count, s1, sx
             n_alive += 1
     if n_alive == 0:
         produce(x, y, eta, init_width, cfg, alive, age, low_count, s1, sx, c, l, logdet_c, b,
-                syy, pending, origin, w)  # fmt: skip
+                syy, pending, origin, w, -1, prec, logdet_cov)  # fmt: skip
         diag[0], diag[1], diag[2], diag[3] = np.nan, 1.0, np.nan, 1.0
     else:
         log_px, p_max, err = estep(x, y, mu, prec, logdet_cov, w, origin, sigma2, alive, p, maha)
@@ -497,8 +543,14 @@ def em_step(x, y, init_width, cfg, t_buf, eta_buf, alive, age, low_count, s1, sx
             m_min = min(m_min, maha[i])
         if unexplained or (math.sqrt(m_min / n) > cfg[C_PRODUCE_DISTANCE]
                            and err > cfg[C_PRODUCE_ERROR] and n_alive < max_units):  # fmt: skip
+            shape_from = -1
+            if cfg[C_PRODUCTION] != 0.0 and not unexplained:  # the most responsible unit
+                best = 0.0
+                for i in range(p.shape[0]):
+                    if alive[i] and p[i] > best:
+                        best, shape_from = p[i], i
             produce(x, y, eta, init_width, cfg, alive, age, low_count, s1, sx, c, l, logdet_c,
-                    b, syy, pending, origin, w)  # fmt: skip
+                    b, syy, pending, origin, w, shape_from, prec, logdet_cov)  # fmt: skip
             diag[3] = 1.0
         else:
             # eta(1) = 1 only ever meets an empty net; units that exist before that (e.g.

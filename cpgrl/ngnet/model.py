@@ -40,6 +40,10 @@ class NGnetConfig:
             dimension (a scalar; scale the inputs to make it fit every dimension).
         sigma2_init: sigma_0^2 of a new unit; sigma2_floor: floor of sigma_i^2.
         new_unit_weight: a new unit's statistics weigh ``eta * new_unit_weight``.
+        production: a new unit's covariance: ``"fixed"`` (``diag(init_width^2)``, Sato &
+            Ishii's) or ``"neighbour"`` (that of the unit most responsible for the sample:
+            widths learned along inputs that carry no signal are kept, see
+            ``docs/ngnet.md``).
         produce_distance: produce a unit only if x is further than this many standard
             deviations (normalised Mahalanobis distance sqrt(d^2/N)) from every unit ...
         produce_error: ... and the output error |y - y_hat| exceeds this.
@@ -63,6 +67,7 @@ class NGnetConfig:
     sigma2_init: float = 0.01
     sigma2_floor: float = 1e-4
     new_unit_weight: float = 1.0
+    production: str = "fixed"
     produce_distance: float = 1.0
     produce_error: float = 0.25
     delete_threshold: float = 0.01
@@ -86,6 +91,7 @@ class NGnetConfig:
         check_float(p + "sigma2_init", self.sigma2_init, 0.0, lo_open=True)
         check_float(p + "sigma2_floor", self.sigma2_floor, 0.0, lo_open=True)
         check_float(p + "new_unit_weight", self.new_unit_weight, 0.0, lo_open=True)
+        check_choice(p + "production", self.production, ("fixed", "neighbour"))
         check_float(p + "produce_distance", self.produce_distance, 0.0, allow_inf=True)
         check_float(p + "produce_error", self.produce_error, 0.0, allow_inf=True)
         check_float(p + "delete_threshold", self.delete_threshold, 0.0)

@@ -153,7 +153,8 @@ def add_unit(net, x, y, weight: float) -> int:
     v = _views(net)
     i = kernels.produce(x.numpy(), y.numpy(), weight, v["init_width"], step_config(net),
                         v["alive"], v["age"], v["low_count"], v["s1"], v["sx"], v["c"], v["l"],
-                        v["logdet_c"], v["b"], v["syy"], v["pending"], v["origin"], v["w"])  # fmt: skip
+                        v["logdet_c"], v["b"], v["syy"], v["pending"], v["origin"], v["w"], -1,
+                        v["prec"], v["logdet_cov"])  # fmt: skip
     _derive(net)
     return int(i)
 
@@ -184,6 +185,7 @@ def step_config(net) -> np.ndarray:
     cfg[[k.C_PRODUCE_DISTANCE, k.C_PRODUCE_ERROR]] = (c.produce_distance, c.produce_error)
     cfg[[k.C_DELETE_THRESHOLD, k.C_DELETE_PATIENCE]] = (c.delete_threshold, c.delete_patience)
     cfg[[k.C_MAX_UNITS, k.C_RECURSIVE]] = (c.max_units, float(c.solver == "recursive"))
+    cfg[k.C_PRODUCTION] = float(c.production == "neighbour")
     net.__dict__["_step_cfg"] = (c, cfg)
     return cfg
 

@@ -1,0 +1,93 @@
+"""Where the CPG-actor-critic's first episodes go: how well its actor step points uphill.
+
+    python benchmarks/gradient_quality.py [--seeds 0 1 2] [--episodes 600] [--every 25]
+
+Trains the CPG-actor-critic on the native backend and, every ``--every`` episodes,
+compares the direction of its actor gradient on that episode (``sum_t dQ/du . du/da``
+from the critic, the paper's eq. 9) with the true gradient of the noise-free 5 s
+return in the gains, by central finite differences (step 0.05, the 16 rollouts in one
+batched call); the cosine between the two, the critic's TD error and units, the episode
+length and the return gradient's norm are logged. The last stdout line is one JSON
+object with the per-seed rows and the mean cosine per stretch of 100 episodes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+import torch
+
+from cpgrl.algos.cpg_actor_critic import (
+    AlgoConfig,
+    CPGActorLoss,
+    FlexorNoise,
+    build,
+    exploration_policy,
+    train,
+)
+from cpgrl.algos.critics import CriticConfig
+from cpgrl.baselines.cmaes import population_returns
+from cpgrl.cpg.feedback import ActorConfig
+from cpgrl.cpg.network import CPGConfig
+from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
+
+
+def true_gradient(env: VirtualBipedEnv, gains: np.ndarray, h: float = 0.05) -> np.ndarray:
+    cands = np.concatenate([gains + h * np.eye(8), gains - h * np.eye(8)])
+    r = np.array([x["return"] for x in population_returns(env, cands)])
+    return (r[:8] - r[8:]) / (2 * h)
+
+
+def run(seed: int, episodes: int, every: int, lr: float) -> list[dict]:
+    cfg = VirtualEnvConfig(backend="native")
+    algo = AlgoConfig(episodes=0 + every, actor_lr=lr, eval_every=10**9, eval_min_gap=10**9)
+    state = build(cfg, CPGConfig(), ActorConfig(seed=seed), CriticConfig(), algo, seed)
+    fd_env = VirtualBipedEnv(cfg, batch_size=(16,))
+    probe_env = VirtualBipedEnv(cfg)  # the probe's own env and noise: training is untouched
+    probe = exploration_policy(state.actor, FlexorNoise(algo.noise_sigma, seed=10**6 + seed))
+    loss_fn = CPGActorLoss(state.actor, state.critic)
+    rows = []
+    while state.episode < episodes:
+        algo.episodes = state.episode + every
+        out = train(state, algo)
+        m = out["history"][-1]
+        # the actor's direction on the last episode, from the critic as it is now
+        with torch.no_grad():
+            td = probe_env.fast_rollout(probe, cfg.max_steps)
+        state.actor.zero_grad()
+        (-loss_fn(td)["loss_actor"]).backward()  # ascent direction
+        g_actor = state.actor.gains.grad.detach().double().numpy().copy()
+        state.actor.zero_grad()
+        g_true = true_gradient(fd_env, state.actor.gains.detach().double().numpy())
+        cos = float(g_actor @ g_true / (np.linalg.norm(g_actor) * np.linalg.norm(g_true) + 1e-30))
+        rows.append({"seed": seed, "episode": state.episode, "cosine": round(cos, 3),
+                     "true_gradient_norm": round(float(np.linalg.norm(g_true)), 3),
+                     "td_error": round(m["td_error"], 4), "units": m["units"],
+                     "episode_length_s": m["episode_length_s"]})  # fmt: skip
+        print(rows[-1], flush=True)
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--episodes", type=int, default=600)
+    ap.add_argument("--every", type=int, default=25)
+    ap.add_argument("--lr", type=float, default=AlgoConfig.actor_lr)
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    rows = [r for s in args.seeds for r in run(s, args.episodes, args.every, args.lr)]
+    stretches = {}
+    for r in rows:
+        stretches.setdefault((r["episode"] - 1) // 100, []).append(r["cosine"])
+    summary = {
+        f"{100 * k}-{100 * (k + 1)}": round(float(np.mean(v)), 3)
+        for k, v in sorted(stretches.items())
+    }
+    print(json.dumps({"mean_cosine_per_100_episodes": summary, "rows": rows}))
+
+
+if __name__ == "__main__":
+    main()
