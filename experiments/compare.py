@@ -3,11 +3,13 @@
     python experiments/compare.py multirun/train/<date> multirun/cmaes/<date> multirun/ppo/<date> [--out docs/compare]
 
 Each argument is a run folder or a folder of run folders (train.py, train_cmaes.py or
-train_ppo.py); runs without a summary.json (still running) are skipped and listed. Writes ``<out>/comparison.md`` and ``<out>/comparison.csv`` (method, seeds,
+train_ppo.py); runs without a summary.json (still running) are skipped and listed.
+Writes ``<out>/comparison.md`` and ``<out>/comparison.csv`` (method, seeds,
 success rate, episodes to walk median and range, simulated and wall seconds to walk
 (medians over the runs that walked), the final controller's 20 s walk-test distance
-where the run measured it) and ``<out>/curves.png`` (episode length, median and
-interquartile band across seeds, against episodes and against simulated time). The last
+where the run measured it) and ``<out>/curves.png`` (against episodes: the fraction of
+the seeds that have walked, and the return and the episode length, median and
+interquartile band across the seeds; a run that stopped drops out of the band). The last
 stdout line is one JSON object with the table rows.
 """
 
@@ -44,6 +46,7 @@ def read_run(run: Path) -> dict:
         ep = np.array([float(r["episodes"]) for r in rows])
         sim = np.array([float(r["frames"]) for r in rows]) * CONTROL_DT
         length = np.array([float(r["mean_episode_length_s"] or "nan") for r in rows])
+        ret = np.array([float(r.get("mean_episode_return") or "nan") for r in rows])
         wall = np.cumsum([float(r["wall_s"]) for r in rows])
         passed = [i for i, r in enumerate(rows) if r.get("eval_walks") == "True"]
         first = passed[0] if passed else None
@@ -51,6 +54,7 @@ def read_run(run: Path) -> dict:
     else:  # one row per episode: a running mean over 20 episodes, as PPO's rows average a batch
         raw = np.array([float(r["episode_length_s"]) for r in rows])
         length = smooth(raw, 20)
+        ret = smooth(np.array([float(r.get("return") or "nan") for r in rows]), 20)
         ep = np.arange(1, len(rows) + 1, dtype=float)
         sim = np.cumsum(raw)
         wall = np.cumsum([float(r["wall_s"]) for r in rows])
@@ -58,6 +62,7 @@ def read_run(run: Path) -> dict:
         to_walk = None if first is None else first + 1
     return {
         "method": method, "seed": summary.get("seed"), "episodes": ep, "sim_s": sim, "length": length,
+        "return": ret,
         "episodes_to_walk": to_walk,
         "sim_s_to_walk": None if first is None else float(sim[first]),
         "wall_s_to_walk": None if first is None else float(wall[first]),
@@ -88,12 +93,19 @@ def table(runs: list[dict]) -> list[dict]:
     return rows
 
 
-def band(runs: list[dict], xkey: str, grid: np.ndarray):
-    """Median and quartiles of episode length across runs on a common x grid (a run
-    contributes only where it has data)."""
+def success_fraction(runs: list[dict], grid: np.ndarray) -> np.ndarray:
+    """The fraction of the runs whose first walk test passed within ``grid`` episodes."""
+    firsts = np.array([np.inf if r["episodes_to_walk"] is None else r["episodes_to_walk"]
+                       for r in runs])  # fmt: skip
+    return (firsts[:, None] <= grid[None, :]).mean(0)
+
+
+def band(runs: list[dict], xkey: str, grid: np.ndarray, ykey: str = "length"):
+    """Median and quartiles of ``ykey`` across runs on a common x grid (a run
+    contributes only where it has data: one that stopped at its first walk stops there)."""
     ys = np.full((len(runs), len(grid)), np.nan)
     for i, r in enumerate(runs):
-        x, y = r[xkey], r["length"]
+        x, y = r[xkey], r[ykey]
         ok = np.isfinite(y)
         if ok.sum() > 1:
             inside = grid <= x[ok][-1]
@@ -106,19 +118,21 @@ def curves(runs: list[dict], path: Path) -> None:
     by = defaultdict(list)
     for r in runs:
         by[r["method"]].append(r)
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4), sharey=True)
-    for ax, xkey, label in (
-        (axes[0], "episodes", "episodes"),
-        (axes[1], "sim_s", "simulated time (s)"),
-    ):
-        for method, rs in sorted(by.items()):
-            top = max(r[xkey][-1] for r in rs if len(r[xkey]))
-            grid = np.linspace(0, top, 200)
-            lo, mid, hi = band(rs, xkey, grid)
-            (line,) = ax.plot(grid, mid, label=f"{method} ({len(rs)} seeds)")
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4))
+    top = max(r["episodes"][-1] for rs in by.values() for r in rs if len(r["episodes"]))
+    grid = np.linspace(0, top, 300)
+    for method, rs in sorted(by.items()):
+        (line,) = axes[0].step(grid, success_fraction(rs, grid), where="post",
+                               label=f"{method} ({len(rs)} seeds)")  # fmt: skip
+        for ax, ykey in ((axes[1], "return"), (axes[2], "length")):
+            lo, mid, hi = band(rs, "episodes", grid, ykey)
+            ax.plot(grid, mid, color=line.get_color())
             ax.fill_between(grid, lo, hi, color=line.get_color(), alpha=0.2)
-        ax.set_xlabel(label)
-    axes[0].set_ylabel("episode length (s), median and IQR")
+    axes[0].set_ylabel("fraction of seeds that have walked")
+    axes[1].set_ylabel("return (running mean of 20), median and IQR")
+    axes[2].set_ylabel("episode length (s), median and IQR")
+    for ax in axes:
+        ax.set_xlabel("episodes")
     axes[0].legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=100)

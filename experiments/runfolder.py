@@ -195,3 +195,46 @@ def fault_point(name: str) -> None:
     _FAULT_HITS[name] = _FAULT_HITS.get(name, 0) + 1
     if _FAULT_HITS[name] == int(count or 1):
         os.kill(os.getpid(), signal.SIGKILL)
+
+
+class Progress:
+    """A tqdm bar on a terminal; elsewhere (a sweep's log file, a pipe) one plain line
+    every ``every_s`` seconds and at the end, so a joblib or SLURM log stays readable.
+    ``update(n)``, ``set_postfix_str(s)``, ``close()`` and ``n`` as tqdm's."""
+
+    def __init__(self, total: int, initial: int = 0, desc: str = "episodes",
+                 every_s: float = 30.0, stream=None):  # fmt: skip
+        import time
+
+        self.stream = stream or sys.stderr
+        self.total, self.n, self.desc, self.every_s = total, initial, desc, every_s
+        self.postfix, self._clock = "", time.monotonic
+        self._last = self._clock()
+        self.bar = None
+        if self.stream.isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, initial=initial, desc=desc, dynamic_ncols=True,
+                            file=self.stream)  # fmt: skip
+
+    def set_postfix_str(self, s: str) -> None:
+        self.postfix = s
+        if self.bar is not None:
+            self.bar.set_postfix_str(s)
+
+    def update(self, n: int = 1) -> None:
+        self.n += n
+        if self.bar is not None:
+            self.bar.update(n)
+        elif self._clock() - self._last >= self.every_s:
+            self._line()
+
+    def _line(self) -> None:
+        self._last = self._clock()
+        print(f"{self.desc} {self.n}/{self.total} {self.postfix}", file=self.stream, flush=True)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+        else:
+            self._line()

@@ -35,11 +35,11 @@ from pathlib import Path
 import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
-from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from runfolder import (  # noqa: E402
+    Progress,
     RunError,
     check_fresh,
     fault_point,
@@ -161,7 +161,7 @@ def run(dcfg: DictConfig) -> None:
         logger = CSVLogger(exp_name="logs", log_dir=str(out))
 
     # --- loop
-    bar = tqdm(total=cfg.algo.episodes, initial=state.episode, desc="episodes", dynamic_ncols=True)
+    bar = Progress(total=cfg.algo.episodes, initial=state.episode, desc="episodes")
     episodes_file = open(out / "episodes.csv", "a", newline="")
     writer = csv.DictWriter(episodes_file, fieldnames=COLUMNS, extrasaction="ignore")
 

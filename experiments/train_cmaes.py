@@ -19,11 +19,18 @@ from pathlib import Path
 import hydra
 import torch
 from omegaconf import DictConfig
-from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from runfolder import RunError, check_fresh, finish, run_config, run_folder, save_config  # noqa: E402
+from runfolder import (  # noqa: E402
+    Progress,
+    RunError,
+    check_fresh,
+    finish,
+    run_config,
+    run_folder,
+    save_config,
+)
 from walk import run_walk  # noqa: E402
 
 from cpgrl.baselines.cmaes import run_cmaes  # noqa: E402
@@ -51,7 +58,7 @@ def run(dcfg: DictConfig) -> None:
     out = run_folder()
     check_fresh(out)
     save_config(out, dcfg)
-    bar = tqdm(total=cfg.cmaes.episodes, desc="episodes", dynamic_ncols=True)
+    bar = Progress(total=cfg.cmaes.episodes, desc="episodes")
 
     def progress(row):
         bar.set_postfix_str(f"R={row['return']:.2f} d={row['distance_m']:.2f}m")

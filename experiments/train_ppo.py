@@ -19,11 +19,18 @@ from pathlib import Path
 import hydra
 import torch
 from omegaconf import DictConfig
-from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from runfolder import RunError, check_fresh, finish, run_config, run_folder, save_config  # noqa: E402
+from runfolder import (  # noqa: E402
+    Progress,
+    RunError,
+    check_fresh,
+    finish,
+    run_config,
+    run_folder,
+    save_config,
+)
 
 from cpgrl.baselines.ppo import run_ppo  # noqa: E402
 from cpgrl.config import PPORunConfig  # noqa: E402
@@ -47,7 +54,7 @@ def run(dcfg: DictConfig) -> None:
     out = run_folder()
     check_fresh(out)
     save_config(out, dcfg)
-    bar = tqdm(total=cfg.ppo.episodes, desc="episodes", dynamic_ncols=True)
+    bar = Progress(total=cfg.ppo.episodes, desc="episodes")
     f = open(out / "episodes.csv", "w", newline="")
     writer = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
     writer.writeheader()

@@ -14,12 +14,14 @@ ROOT = Path(__file__).resolve().parents[1]
 def episodic_run(folder: Path, method: str, walk_at: int | None, n: int = 10, length: float = 2.0):
     folder.mkdir(parents=True)
     with open(folder / "episodes.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=["episode", "episode_length_s", "wall_s", "eval_walks"])
+        cols = ["episode", "return", "episode_length_s", "wall_s", "eval_walks"]
+        w = csv.DictWriter(f, fieldnames=cols)
         w.writeheader()
         for e in range(n):
             w.writerow(
                 {
                     "episode": e,
+                    "return": 1.0,
                     "episode_length_s": length,
                     "wall_s": 0.5,
                     "eval_walks": "True" if e == walk_at else "",
@@ -66,3 +68,13 @@ def test_compare_table_and_figure(tmp_path):
     assert ppo["wall_s_to_walk_median"] == 3.0
     assert (out / "curves.png").stat().st_size > 0 and (out / "comparison.csv").is_file()
     assert "| cpg_actor_critic | 3 |" in (out / "comparison.md").read_text()
+
+
+def test_success_fraction_counts_the_seeds_that_have_walked():
+    sys.path.insert(0, str(ROOT / "experiments"))
+    import numpy as np
+    from compare import success_fraction
+
+    runs = [{"episodes_to_walk": 4}, {"episodes_to_walk": 8}, {"episodes_to_walk": None}]
+    got = success_fraction(runs, np.array([0.0, 3.0, 4.0, 7.0, 8.0, 100.0]))
+    np.testing.assert_allclose(got, [0, 0, 1 / 3, 1 / 3, 2 / 3, 2 / 3])

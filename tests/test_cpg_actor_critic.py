@@ -13,8 +13,10 @@ from cpgrl.algos.cpg_actor_critic import (
     CPGActorLoss,
     FlexorNoise,
     build,
+    compatible_step,
     fisher,
     natural_step,
+    score,
     train,
 )
 from cpgrl.algos.critics import CriticConfig, NGnetCritic
@@ -75,10 +77,10 @@ def test_noise_mirrors_flexor_and_extensor():
     assert out.std() > 0.2
 
 
-def small_run(tmp_episodes, seed=0, name="cpg_actor_critic"):
+def small_run(tmp_episodes, seed=0, name="cpg_actor_critic", **kw):
     algo = AlgoConfig(
         name=name, episodes=tmp_episodes, optimizer="adam", actor_lr=0.05, eval_every=4,
-        eval_min_gap=100, episodes_per_update=2 if name == "cpg_nac" else 1,
+        eval_min_gap=100, episodes_per_update=2 if name == "cpg_nac" else 1, **kw,
     )  # fmt: skip
     env = VirtualEnvConfig(episode_s=1.0)
     state = build(
@@ -91,24 +93,33 @@ def strip(history):
     return [{k: v for k, v in m.items() if k != "wall_s"} for m in history]
 
 
-@pytest.mark.parametrize("name", ["cpg_actor_critic", "cpg_nac"])
-def test_resume_reproduces_the_uninterrupted_run(name):
-    """Interrupted after 3 episodes (for cpg_nac mid-update: its Fisher sum is saved)."""
+@pytest.mark.parametrize(
+    "name,kw",
+    [
+        ("cpg_actor_critic", {}),
+        ("cpg_nac", {}),
+        ("cpg_nac", {"nac_critic": "compatible", "nac_window": 9}),
+    ],
+)
+def test_resume_reproduces_the_uninterrupted_run(name, kw):
+    """Interrupted after 11 of 14 episodes (for cpg_nac mid-update: its Fisher sum, and
+    the compatible regression's episodes, are saved)."""
     from cpgrl.gait import WalkCriterion
 
     crit = WalkCriterion(duration_s=1.0, window_s=0.5, min_touchdowns=0)
-    full, algo = small_run(6, name=name)
+    full, algo = small_run(14, name=name, **kw)
     whole = train(full, algo, crit)
-    part, algo3 = small_run(6, name=name)
-    algo3.episodes = 3
+    part, algo3 = small_run(14, name=name, **kw)
+    algo3.episodes = 11
     train(part, algo3, crit)
     saved = part.state_dict()
     assert (saved["fisher"] is not None) == (name == "cpg_nac")
-    resumed, algo6 = small_run(6, seed=0, name=name)
+    assert len(saved["scores"]) == (9 if kw else 0)
+    resumed, algo6 = small_run(14, seed=0, name=name, **kw)
     torch.manual_seed(123)  # the checkpoint, not the process, must fix the randomness
     resumed.load_state_dict(saved)
     out = train(resumed, algo6, crit)
-    assert [m["episode"] for m in out["history"]] == list(range(6))
+    assert [m["episode"] for m in out["history"]] == list(range(14))
     assert strip(out["history"]) == strip(whole["history"])
     assert out["final_gains"] == whole["final_gains"]
 
@@ -269,3 +280,37 @@ def test_the_natural_step_has_its_length_in_the_fisher_metric():
     assert float(torch.sqrt(d @ f @ d)) == pytest.approx(0.07, rel=1e-4)
     nat = torch.linalg.solve(f, g)
     assert float(torch.nn.functional.cosine_similarity(d, nat, dim=0)) > 1 - 1e-5
+
+
+def test_compatible_features_are_the_score_of_the_gaussian_exploration():
+    """sum_t J_t^T eps_t / sigma^2 with J_t the basis contracted with S_t (closed form)."""
+    actor = FeedbackActor(ActorConfig(preset="random_small", seed=2))
+    td = fake_batch(t=11, seed=6)
+    mean = actor(td["sensors"], td["cpg", "y"]).detach()
+    eps = torch.randn(11, 6, generator=torch.Generator().manual_seed(7)) * 0.3
+    td["action_mean"] = mean
+    td["action"] = mean + torch.stack([eps, -eps], -1).reshape(11, 12)
+    j = torch.einsum("gis,ts->tig", actor.basis.double()[:, 0::2, :], td["sensors"].double())
+    want = torch.einsum("tig,ti->g", j, eps.double()) / 0.3**2
+    torch.testing.assert_close(score(actor, td, 0.3), want, rtol=1e-5, atol=1e-5)
+
+
+def test_the_compatible_regression_recovers_a_linear_return():
+    """Returns exactly linear in the features: the step is along the true weights, with
+    the configured length in the Fisher metric."""
+    actor = FeedbackActor(ActorConfig(preset="random_small", seed=2))
+    g = torch.Generator().manual_seed(8)
+    w_true = torch.randn(8, dtype=torch.float64, generator=g)
+    feats = torch.randn(20, 8, dtype=torch.float64, generator=g)
+    scores = [(a, float(a @ w_true + 3.0)) for a in feats]
+    f = fisher(actor, fake_batch(t=30, seed=9))
+    before = actor.gains.detach().double().clone()
+    compatible_step(actor, scores, f, AlgoConfig(name="cpg_nac", natural_step=0.05))
+    d = actor.gains.detach().double() - before
+    assert float(torch.nn.functional.cosine_similarity(d, w_true, dim=0)) > 1 - 1e-5
+    assert float(torch.sqrt(d @ f @ d)) == pytest.approx(0.05, rel=1e-4)
+    with pytest.raises(ValueError, match="nac_window"):
+        compatible_step(actor, scores[:8], f, AlgoConfig(name="cpg_nac"))
+    state, algo = small_run(4, name="cpg_nac", nac_critic="compatible")  # 2 episodes, 8 gains
+    with pytest.raises(ValueError, match="nac_window"):
+        train(state, algo)

@@ -11,7 +11,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def fake_run(folder: Path, walk_at: int | None, n: int = 6, seed: int = 0) -> None:
+def ev(walks, fwd, back, speed=1.0):
+    return {"walks": walks, "speed_mps": speed, "largest_push_forward_ns": fwd,
+            "largest_push_backward_ns": back}  # fmt: skip
+
+
+def fake_run(folder: Path, walk_at: int | None, n: int = 6, seed: int = 0, **summary) -> None:
     folder.mkdir(parents=True)
     with open(folder / "episodes.csv", "w", newline="") as f:
         cols = [
@@ -26,22 +31,26 @@ def fake_run(folder: Path, walk_at: int | None, n: int = 6, seed: int = 0) -> No
         for e in range(n):
             w.writerow({"episode": e, "episode_length_s": 1.0, "wall_s": 0.5, **{f"a{i}": i for i in range(1, 9)},
                         "eval_walks": "True" if e == walk_at else ("False" if e % 2 else "")})  # fmt: skip
-    (folder / "summary.json").write_text(json.dumps({"seed": seed}))
+    (folder / "summary.json").write_text(json.dumps({"seed": seed, **summary}))
 
 
 def test_summary_counts_episodes_to_walk(tmp_path):
-    fake_run(tmp_path / "sweep" / "s0", walk_at=3, seed=0)
-    fake_run(tmp_path / "sweep" / "s1", walk_at=1, seed=1)
+    fake_run(tmp_path / "sweep" / "s0", walk_at=3, seed=0, result=ev(True, 60, 80),
+             final=ev(True, 40, 60), walk_tests_last_500={"passed": 3, "of": 4})  # fmt: skip
+    fake_run(tmp_path / "sweep" / "s1", walk_at=1, seed=1, result=ev(True, 100, 60),
+             final=ev(False, 0, 0), walk_tests_last_500={"passed": 1, "of": 2})  # fmt: skip
     fake_run(tmp_path / "sweep" / "s2", walk_at=None, seed=2)
     proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "summarize.py"), str(tmp_path / "sweep")],
                           capture_output=True, text=True, check=True)  # fmt: skip
     agg = json.loads(proc.stdout.strip().splitlines()[-1])
     assert agg == {
-        "runs": 3,
-        "walked": 2,
-        "median_episodes_to_walk": 3.0,
-        "range_episodes_to_walk": [2, 4],
-    }
+        "runs": 3, "walked": 2,
+        "episodes_to_walk": {"median": 3.0, "range": [2, 4]},
+        "wall_s_to_walk": {"median": 1.5, "range": [1.0, 2.0]},
+        "result_walks": 2, "final_walks": 1, "result_survives_60": 2, "final_survives_60": 0,
+        "walk_test_pass_rate_last_500": {"median": 0.625, "range": [0.5, 0.75]},
+    }  # fmt: skip
     table = proc.stdout.splitlines()
     s0 = next(line for line in table if line.startswith("| s0 "))
-    assert "| 4 | 2.0 | 4.0 |" in s0  # 4 episodes to walk, 4 x 0.5 s wall, 4 x 1 s simulated
+    # 4 episodes to walk, 4 x 0.5 s wall; the result and the final controller; 3 of 4 tests
+    assert "| 6 | 4 | 2.0 | yes | 1.00 | +60 / -80 | yes | 1.00 | +40 / -60 | 3/4 |" in s0

@@ -214,3 +214,26 @@ def test_from_taga_gains_the_first_walk_test_passes(tmp_path):
     assert summary["walked"] and summary["episodes_to_walk"] == 1
     assert 1.2 < summary["first_walk"]["speed_mps"] < 1.45
     assert (tmp_path / "first_walk" / "gait.png").stat().st_size > 0
+
+
+def test_progress_off_a_terminal_is_plain_periodic_lines():
+    """In a sweep's log (not a tty) the bar is one line per period, never a carriage
+    return; the last line reports the end."""
+    import io
+
+    sys.path.insert(0, str(ROOT / "experiments"))
+    from runfolder import Progress
+
+    out = io.StringIO()
+    bar = Progress(total=3, desc="episodes", every_s=0.0, stream=out)
+    for k in range(3):
+        bar.set_postfix_str(f"R={k}")
+        bar.update(1)
+    bar.close()
+    assert "\r" not in out.getvalue()
+    assert out.getvalue().splitlines() == ["episodes 1/3 R=0", "episodes 2/3 R=1",
+                                           "episodes 3/3 R=2", "episodes 3/3 R=2"]  # fmt: skip
+    quiet = io.StringIO()
+    bar = Progress(total=100, every_s=3600.0, stream=quiet)
+    bar.update(50)
+    assert quiet.getvalue() == ""  # within the period: nothing

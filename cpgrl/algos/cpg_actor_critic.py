@@ -86,6 +86,14 @@ class AlgoConfig:
             ``noise_sigma``).
         fisher_damping: ``cpg_nac`` adds this times the mean of F's diagonal to F's
             diagonal (directions the noise does not excite, e.g. W_act's extensor rows).
+        nac_critic: ``cpg_nac``'s gradient: ``"ngnet"`` (the NGnet's dQ/du, as the paper's
+            actor, then preconditioned) or ``"compatible"`` (Peters & Schaal's episodic
+            natural actor-critic: the episode returns regressed by least squares on the
+            episodes' compatible features ``sum_t J_t^T eps_t / sigma^2`` and a constant;
+            the weights are the natural gradient itself, no F^-1 to apply).
+        nac_window: ``compatible``: the regression's episodes, the latest (0: the
+            update's own ``episodes_per_update``; more reuses older, slightly off-policy
+            episodes). It needs more episodes than learned parameters.
     """
 
     name: str = "cpg_actor_critic"
@@ -104,6 +112,8 @@ class AlgoConfig:
     rollout_batch: int = 1
     natural_step: float = 0.05
     fisher_damping: float = 1e-3
+    nac_critic: str = "ngnet"
+    nac_window: int = 0
     eval_every: int = 10
     eval_min_gap: int = 10
     result_every: int = 100
@@ -117,6 +127,8 @@ class AlgoConfig:
         check_int("algo.episodes", self.episodes, 1)
         check_float("algo.natural_step", self.natural_step, 0.0, lo_open=True)
         check_float("algo.fisher_damping", self.fisher_damping, 0.0)
+        check_choice("algo.nac_critic", self.nac_critic, ("ngnet", "compatible"))
+        check_int("algo.nac_window", self.nac_window, 0)
         check_float("algo.gamma", self.gamma, 0.0, 1.0, lo_open=True)
         check_int("algo.nstep", self.nstep, 1)
         check_float("algo.noise_sigma", self.noise_sigma, 0.0)
@@ -240,6 +252,7 @@ class TrainState:
     held: int = 0  # walk tests in a row that did not beat a walking result
     settled: dict | None = None  # {"episode", "result_episode"}: where the result settled
     fisher: torch.Tensor | None = None  # cpg_nac: sum of E[J^T J] over the update's episodes
+    scores: list = dataclasses.field(default_factory=list)  # compatible: [(psi_ep, R_ep)]
 
     def state_dict(self) -> dict:
         return {
@@ -265,6 +278,7 @@ class TrainState:
             "held": self.held,
             "settled": self.settled,
             "fisher": None if self.fisher is None else self.fisher.clone(),
+            "scores": [(a.clone(), r) for a, r in self.scores],
         }
 
     def load_state_dict(self, sd: dict) -> None:
@@ -288,6 +302,7 @@ class TrainState:
         self.held = sd["held"]
         self.settled = sd["settled"]
         self.fisher = sd["fisher"]
+        self.scores = list(sd["scores"])
 
 
 def build(env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, actor_cfg: ActorConfig,
@@ -338,6 +353,12 @@ def train(
     criterion = criterion or WalkCriterion()
     protocol = protocol or EvalConfig()
     env, actor, critic = state.env, state.actor, state.critic
+    n_par = sum(q.numel() for q in _learned(actor).values())
+    if algo.name == "cpg_nac" and algo.nac_critic == "compatible":
+        if max(algo.nac_window, algo.episodes_per_update) <= n_par:
+            raise ValueError(f"algo.nac_critic=compatible regresses the returns on {n_par} "
+                             f"learned parameters and a constant: set algo.nac_window or "
+                             f"algo.episodes_per_update above {n_par}")  # fmt: skip
     loss_fn = CPGActorLoss(actor, critic, algo.grad_normalize, algo.grad_at)
     policy = exploration_policy(actor, state.noise)
     max_steps = env.config.max_steps
@@ -438,13 +459,25 @@ def _learn(state: TrainState, algo: AlgoConfig, loss_fn: CPGActorLoss, policy, t
     lstats = {"q_mean": float("nan"), "dq_du_norm": float("nan")}
     if ep >= algo.critic_warmup:
         k = algo.episodes_per_update
+        compatible = algo.name == "cpg_nac" and algo.nac_critic == "compatible"
         losses = loss_fn(td)
-        (losses["loss_actor"] / k).backward()  # gradients accumulate over k episodes
+        if compatible:  # the episode's compatible features and return, for the regression
+            state.scores.append(
+                (score(actor, td, state.noise.sigma), float(td["next", "reward"].sum()))
+            )
+            del state.scores[: -max(algo.nac_window, k)]
+        else:
+            (losses["loss_actor"] / k).backward()  # gradients accumulate over k episodes
         if algo.name == "cpg_nac":
             f = fisher(actor, td) / k
             state.fisher = f if state.fisher is None else state.fisher + f
         if (ep - algo.critic_warmup + 1) % k == 0:
-            if algo.name == "cpg_nac":
+            if compatible:  # until the window has more episodes than parameters, wait
+                n_par = sum(q.numel() for q in _learned(actor).values())
+                lstats_nat = ({} if len(state.scores) <= n_par else
+                              compatible_step(actor, state.scores, state.fisher, algo))  # fmt: skip
+                state.fisher = None
+            elif algo.name == "cpg_nac":
                 lstats_nat = natural_step(actor, state.fisher, algo)
                 state.fisher = None
             else:
@@ -521,13 +554,48 @@ def natural_step(actor: FeedbackActor, f: torch.Tensor, algo: AlgoConfig) -> dic
     fd = f + damp * torch.eye(len(f), dtype=f.dtype)
     nat = torch.linalg.solve(fd, g)
     norm = float(torch.sqrt(torch.clamp(g @ nat, min=1e-30)))
-    step = algo.natural_step * nat / norm
+    _add_flat(actor, algo.natural_step * nat / norm)
+    return {"natural_gradient_norm": norm}
+
+
+def score(actor: FeedbackActor, td: TensorDictBase, sigma: float) -> torch.Tensor:
+    """An episode's compatible features ``sum_t d log pi(u_t | S_t) / dpsi = sum_t J_t^T
+    eps_t / sigma^2`` (``eps_t`` the flexor noise it executed), flattened as :func:`fisher`."""
+    params = _learned(actor)
+    eps = (td["action"] - td["action_mean"])[..., 0::2].detach()
+    mean = actor(td["sensors"], td["cpg", "y"])[..., 0::2]
+    grads = torch.autograd.grad((mean * eps).sum(), list(params.values()))
+    return torch.cat([g.reshape(-1) for g in grads]).double() / max(sigma, 1e-12) ** 2
+
+
+def compatible_step(actor: FeedbackActor, scores: list, f: torch.Tensor, algo: AlgoConfig) -> dict:
+    """Episodic natural actor-critic (Peters & Schaal 2008): least squares ``R_ep ~
+    psi_ep . w + b`` over the kept episodes; ``w`` is the natural gradient, and the step
+    ``natural_step * w / sqrt(w^T F w)`` (the same length in the same metric as
+    :func:`natural_step`'s)."""
+    x = torch.stack([a for a, _ in scores])
+    n, p = x.shape
+    if n <= p:
+        raise ValueError(f"algo.nac_critic=compatible regresses {n} episodes on {p} learned "
+                         f"parameters and a constant: raise algo.nac_window or "
+                         f"algo.episodes_per_update above {p}")  # fmt: skip
+    y = torch.tensor([r for _, r in scores], dtype=torch.float64)
+    xb = torch.cat([x, torch.ones(n, 1, dtype=x.dtype)], dim=1)
+    gram = xb.T @ xb
+    gram += 1e-9 * float(torch.diagonal(gram).mean()) * torch.eye(p + 1, dtype=x.dtype)
+    w = torch.linalg.solve(gram, xb.T @ y)[:p]
+    norm = float(torch.sqrt(torch.clamp(w @ f @ w, min=1e-30)))
+    _add_flat(actor, algo.natural_step * w / norm)
+    return {"natural_gradient_norm": norm}
+
+
+def _add_flat(actor: FeedbackActor, step: torch.Tensor) -> None:
+    """The learned parameters (``named_parameters`` order, flattened) += ``step``."""
     with torch.no_grad():
         i = 0
-        for p in params:
-            p.add_(step[i : i + p.numel()].reshape(p.shape).to(p.dtype))
-            i += p.numel()
-    return {"natural_gradient_norm": norm}
+        for q in _learned(actor).values():
+            q.add_(step[i : i + q.numel()].reshape(q.shape).to(q.dtype))
+            i += q.numel()
 
 
 def _actor_copy(actor: FeedbackActor) -> dict:

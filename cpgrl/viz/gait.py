@@ -102,7 +102,9 @@ def save_video(frames: np.ndarray, path: str | Path, fps: float) -> Path:
 
     path = Path(path)
     if path.suffix == ".gif":
-        imageio.mimsave(path, list(frames), duration=1.0 / fps, loop=0)
+        # imageio's pillow plugin reads ``duration`` in milliseconds per frame (GIF stores
+        # hundredths of a second: 1/fps is rounded to 10 ms)
+        imageio.mimsave(path, list(frames), duration=1000.0 / fps, loop=0)
     else:
         imageio.mimsave(path, list(frames), fps=fps)
     return path
