@@ -63,7 +63,14 @@ class VideoConfig:
 
 @dataclass
 class WalkRunConfig:
-    """``experiments/walk.py``: run one controller and measure its gait."""
+    """``experiments/walk.py``: run one controller and measure its gait.
+
+    Args:
+        from_run: a finished run folder (``train.py``, ``train_cmaes.py``): replay its
+            ``controller`` (``"result"``, ``"final"``, ``"first_walk"``) on the run's own
+            env, CPG, walk criterion and seed (``env``, ``cpg``, ``actor``, ``criterion``
+            and ``seed`` here are then ignored).
+    """
 
     env: VirtualEnvConfig = field(default_factory=VirtualEnvConfig)
     cpg: CPGConfig = field(default_factory=CPGConfig)
@@ -72,6 +79,11 @@ class WalkRunConfig:
     video: VideoConfig = field(default_factory=VideoConfig)
     duration_s: float = 20.0
     seed: int = 0
+    from_run: str | None = None
+    controller: str = "result"
+
+    def __post_init__(self):
+        check_choice("controller", self.controller, ("result", "final", "first_walk"))
 
 
 @dataclass

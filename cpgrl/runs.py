@@ -9,6 +9,7 @@ gains (``result_gains``: the run's result, the best controller by the evaluation
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 from omegaconf import OmegaConf
@@ -57,3 +58,48 @@ def load_gains(run: str | Path, which: str = "result") -> tuple[list[float], str
                              + ("its policy is a network, not feedback gains" if "ppo" in method
                                 and "cpg" not in method else "that controller does not exist in this run"))  # fmt: skip
     return [float(g) for g in gains], which, summary
+
+
+# which schema a method's run folder was written with (cpgrl.config)
+SCHEMAS = {"cpg_actor_critic": "TrainRunConfig", "cpg_nac": "TrainRunConfig",
+           "cmaes": "CMAESRunConfig"}  # fmt: skip
+
+
+@dataclass
+class Controller:
+    """A learned controller with what it ran on: ``env``, ``cpg``, ``actor`` (an
+    ``ActorConfig`` with the exact gains and W_act), the run's walk ``criterion``,
+    ``evaluation`` protocol and ``seed``; ``which`` controller it is and a ``source`` line."""
+
+    env: object
+    cpg: object
+    actor: object
+    criterion: object
+    evaluation: object
+    seed: int
+    which: str
+    method: str
+    source: str
+
+
+def load_controller(run: str | Path, which: str = "result") -> Controller:
+    """The ``which`` controller of a finished run folder, with the run's own env, CPG and
+    walk criterion, so that a replay is the run's own evaluation to the bit::
+
+        c = load_controller("outputs/train/<run>")
+        actor = FeedbackActor(c.actor)
+    """
+    import cpgrl.config
+    from cpgrl.cpg.feedback import ActorConfig
+
+    gains, which, summary = load_gains(run, which)
+    method = summary.get("method", "?")
+    if method not in SCHEMAS:
+        raise RunFolderError(f"{run}: method {method!r} has no feedback-gain controller to load "
+                             f"(loadable: {sorted(SCHEMAS)})")  # fmt: skip
+    saved = run_config(run, getattr(cpgrl.config, SCHEMAS[method]))
+    w_act = summary.get(f"{which}_w_act")
+    actor = ActorConfig(gains=gains, w_act=w_act)
+    return Controller(env=saved.env, cpg=saved.cpg, actor=actor, criterion=saved.criterion,
+                      evaluation=saved.evaluation, seed=saved.seed, which=which, method=method,
+                      source=f"{run} ({method}, {which} controller)")  # fmt: skip

@@ -25,7 +25,7 @@ from runfolder import RunError, dumps, finish, run_config, run_folder, save_conf
 
 import cpgrl.config  # noqa: E402, F401  (registers the schemas with Hydra)
 from cpgrl import runs  # noqa: E402
-from cpgrl.cpg.feedback import ActorConfig, FeedbackActor  # noqa: E402
+from cpgrl.cpg.feedback import FeedbackActor  # noqa: E402
 from cpgrl.robustness import headline, run_battery  # noqa: E402
 from cpgrl.viz.robustness import battery_figure  # noqa: E402
 
@@ -43,11 +43,8 @@ def run(dcfg: DictConfig) -> None:
     cfg = run_config(dcfg)
     env, cpg, actor_cfg, source = cfg.env, cfg.cpg, cfg.actor, "config"
     if cfg.from_run:
-        gains, which, summary = runs.load_gains(cfg.from_run, cfg.controller)
-        schema = {"cmaes": "CMAESRunConfig"}.get(summary.get("method"), "TrainRunConfig")
-        saved = runs.run_config(cfg.from_run, getattr(cpgrl.config, schema))
-        env, cpg, actor_cfg = saved.env, saved.cpg, ActorConfig(gains=gains)
-        source = f"{cfg.from_run} ({summary.get('method')}, {which} controller)"
+        c = runs.load_controller(cfg.from_run, cfg.controller)
+        env, cpg, actor_cfg, source = c.env, c.cpg, c.actor, c.source
     out = run_folder()
     save_config(out, dcfg)
     actor = FeedbackActor(actor_cfg)

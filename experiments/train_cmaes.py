@@ -30,9 +30,11 @@ from runfolder import (  # noqa: E402
     run_config,
     run_folder,
     save_config,
+    to_yaml,
 )
 from walk import run_walk  # noqa: E402
 
+from cpgrl import checkpoint  # noqa: E402
 from cpgrl.baselines.cmaes import run_cmaes  # noqa: E402
 from cpgrl.config import CMAESRunConfig, WalkRunConfig  # noqa: E402
 from cpgrl.cpg.feedback import ActorConfig, FeedbackActor  # noqa: E402
@@ -71,7 +73,8 @@ def run(dcfg: DictConfig) -> None:
         writer = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
         writer.writeheader()
         writer.writerows(result["history"])
-    torch.save(result["state"], out / "checkpoint.pt")  # the CMA-ES object itself (pickled)
+    # the CMA-ES object itself, in the project's checkpoint format (cpgrl.checkpoint.load)
+    checkpoint.save(out / "checkpoint.pt", "cmaes", to_yaml(dcfg), result["state"])
     learned = out / "final"
     learned.mkdir(exist_ok=True)
     final = ActorConfig(gains=result["final_gains"])

@@ -2,6 +2,7 @@
 
     python experiments/walk.py actor.preset=taga duration_s=20
     python experiments/walk.py actor.gains='[1.5,1.0,1.5,1.5,-3.0,1.5,3.0,1.5]' cpg.u0=6.0
+    python experiments/walk.py from_run=outputs/train/<run> controller=result   # a replay
 
 Writes into the Hydra run folder: ``config.yaml`` (resolved), ``metrics.json``,
 ``trajectory.npz``, ``gait.png`` (stick figures every 0.1 s), ``timeseries.png`` (angles,
@@ -12,6 +13,7 @@ stride_length_m, duty_factor, hip_height_min/max_m, walks, ...).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import sys
 from pathlib import Path
@@ -22,9 +24,10 @@ from omegaconf import DictConfig
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from runfolder import dumps, run_folder, save_config, write_atomic  # noqa: E402
+from runfolder import RunError, dumps, run_config, run_folder, save_config, write_atomic  # noqa: E402
 
-from cpgrl.config import WalkRunConfig, to_dataclass  # noqa: E402
+from cpgrl import runs  # noqa: E402
+from cpgrl.config import WalkRunConfig  # noqa: E402
 from cpgrl.cpg.feedback import FeedbackActor  # noqa: E402
 from cpgrl.evaluate import rollout_controller, trajectory_metrics  # noqa: E402
 from cpgrl.viz.gait import frame_interval, save_video, stick_figure, time_series  # noqa: E402
@@ -59,7 +62,15 @@ def run_walk(cfg: WalkRunConfig, out: Path) -> dict:
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="walk")
 def main(dcfg: DictConfig) -> None:
-    cfg: WalkRunConfig = to_dataclass(dcfg)
+    try:
+        cfg: WalkRunConfig = run_config(dcfg)
+        if cfg.from_run:  # the run's controller on the run's own system: its evaluation
+            c = runs.load_controller(cfg.from_run, cfg.controller)
+            cfg = dataclasses.replace(cfg, env=c.env, cpg=c.cpg, actor=c.actor,
+                                      criterion=c.criterion, seed=c.seed)  # fmt: skip
+            log.info("replaying %s", c.source)
+    except (RunError, runs.RunFolderError) as err:
+        raise SystemExit(f"walk.py: {err}") from None
     out = run_folder()
     save_config(out, dcfg)
     metrics = run_walk(cfg, out)

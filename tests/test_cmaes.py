@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from cpgrl.baselines.cmaes import CMAESConfig, run_cmaes
 from cpgrl.cpg.feedback import ActorConfig
 from cpgrl.cpg.network import CPGConfig
@@ -41,7 +43,21 @@ def test_recipe_runs(tmp_path):
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert summary["episodes"] == 6 and summary["method"] == "cmaes"
     assert (tmp_path / "episodes.csv").read_text().count("\n") == 7
-    assert (tmp_path / "checkpoint.pt").stat().st_size > 0
+    from cpgrl import checkpoint
+
+    state = checkpoint.load(tmp_path / "checkpoint.pt", method="cmaes")["state"]
+    assert state["episodes"] == 6 and state["es"].countiter == 2  # two generations of 3
+    with pytest.raises(checkpoint.CheckpointError, match="cmaes"):
+        checkpoint.load(tmp_path / "checkpoint.pt", method="cpg_actor_critic")
+    # walk.py replays the final mean on the run's own system: its metrics to the bit
+    replay = tmp_path / "replay"
+    proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "walk.py"), f"from_run={tmp_path}",
+                           "controller=final", "video.enabled=false", f"hydra.run.dir={replay}"],
+                          capture_output=True, text=True, timeout=300, cwd=ROOT)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert (replay / "metrics.json").read_text() == (
+        tmp_path / "final" / "metrics.json"
+    ).read_text()
 
 
 def test_tiny_multirun(tmp_path):

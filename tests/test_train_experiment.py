@@ -214,6 +214,16 @@ def test_from_taga_gains_the_first_walk_test_passes(tmp_path):
     assert summary["walked"] and summary["episodes_to_walk"] == 1
     assert 1.2 < summary["first_walk"]["speed_mps"] < 1.45
     assert (tmp_path / "first_walk" / "gait.png").stat().st_size > 0
+    # walk.py replays each controller on the run's own system: its metrics to the bit
+    for which in ("first_walk", "final"):
+        replay = tmp_path / f"replay_{which}"
+        proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "walk.py"),
+                               f"from_run={tmp_path}", f"controller={which}", "video.enabled=false",
+                               f"hydra.run.dir={replay}"], capture_output=True, text=True, cwd=ROOT)  # fmt: skip
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        assert (replay / "metrics.json").read_text() == (
+            tmp_path / which / "metrics.json"
+        ).read_text()
 
 
 def test_progress_off_a_terminal_is_plain_periodic_lines():
