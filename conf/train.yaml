@@ -9,7 +9,7 @@ defaults:
   - actor: random_small
   - critic: ngnet_reduced
   - algo: cpg_actor_critic
-  - logger: csv
+  - logger: none
   - _self_
 
 seed: 0

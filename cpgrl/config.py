@@ -86,15 +86,33 @@ class WalkRunConfig:
         check_choice("controller", self.controller, ("result", "final", "first_walk"))
 
 
+LOGGER_BACKENDS = ("none", "csv", "tensorboard", "wandb", "mlflow")
+
+
 @dataclass
 class LoggerConfig:
-    """Where per-episode scalars go: ``"csv"`` (torchrl's CSVLogger, one file per scalar
-    under ``<run>/logs``, plus ``episodes.csv``) or ``"none"`` (episodes.csv only)."""
+    """Where the per-episode scalars go besides the run's own ``episodes.csv`` (always
+    written: summarize.py, compare.py and resume read it), through torchrl's
+    ``get_logger``.
 
-    backend: str = "csv"
+    Args:
+        backend: ``"none"`` (episodes.csv only), ``"csv"`` (torchrl's CSVLogger, one file
+            per scalar under ``<run>/logs``), ``"tensorboard"`` (event files under
+            ``<run>/logs``), ``"wandb"`` or ``"mlflow"`` (where installed).
+        project: the wandb project / mlflow experiment.
+        wandb_mode: ``"offline"`` (no network: sync later with ``wandb sync <run>/logs``)
+            or ``"online"``.
+        video: also log the result controller's gait video through the logger's video API.
+    """
+
+    backend: str = "none"
+    project: str = "cpgrl"
+    wandb_mode: str = "offline"
+    video: bool = True
 
     def __post_init__(self):
-        check_choice("logger.backend", self.backend, ("csv", "none"))
+        check_choice("logger.backend", self.backend, LOGGER_BACKENDS)
+        check_choice("logger.wandb_mode", self.wandb_mode, ("offline", "online"))
 
 
 @dataclass

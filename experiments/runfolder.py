@@ -238,3 +238,64 @@ class Progress:
             self.bar.close()
         else:
             self._line()
+
+
+def make_logger(cfg, out: Path, resume_from: int | None = None):
+    """The run's torchrl logger (``cfg`` a :class:`cpgrl.config.LoggerConfig`) writing under
+    ``<out>/logs``, or None for ``backend=none``. On a resume (``resume_from``: the episode
+    it continues from, None for a fresh run), csv scalars logged past it are dropped first; the other backends keep what they
+    have and take the repeated steps again (tensorboard and wandb show the latest)."""
+    if cfg.backend == "none":
+        return None
+    from torchrl.record.loggers import get_logger
+
+    logs = out / "logs"
+    if cfg.backend == "csv" and resume_from is not None:
+        _truncate_scalar_csvs(logs, resume_from)
+    kwargs = {}
+    if cfg.backend == "wandb":
+        kwargs["wandb_kwargs"] = {"project": cfg.project, "mode": cfg.wandb_mode,
+                                  "log_env_packages": False}  # fmt: skip
+    elif cfg.backend == "mlflow":
+        kwargs["mlflow_kwargs"] = {}
+    try:  # csv and tensorboard write <out>/logs; wandb <out>/wandb; mlflow a store in logs/
+        if cfg.backend == "mlflow":
+            return get_logger("mlflow", str(logs), cfg.project, **kwargs)
+        return get_logger(cfg.backend, str(out), "logs", **kwargs)
+    except ImportError as err:
+        raise RunError(f"logger={cfg.backend} needs its package ({err}); pip install "
+                       f"{cfg.backend}, or choose logger=csv / none") from None  # fmt: skip
+
+
+def _truncate_scalar_csvs(folder: Path, next_step: int) -> None:
+    """Drop rows at or after ``next_step`` from torchrl's CSV scalars (an interrupted
+    run may have logged episodes past its last checkpoint); each file atomically."""
+    for f in folder.rglob("*.csv"):
+        keep = [
+            line
+            for line in f.read_text().splitlines()
+            if line and int(float(line.split(",")[0])) < next_step
+        ]
+        write_atomic(f, "".join(x + "\n" for x in keep))
+
+
+def log_gait_video(logger, cfg, path: Path, step: int) -> None:
+    """The gait video at ``path`` (written by walk.py) through the logger's video API, as
+    ``(1, T, 3, H, W)`` uint8. A backend that cannot take it here (tensorboard without
+    moviepy, a csv logger without ffmpeg) is reported in the log; the file stays."""
+    if not cfg.video or not path.is_file():
+        return
+    import logging
+
+    import imageio.v2 as imageio
+    import numpy as np
+    import torch
+
+    frames = np.stack([f[..., :3] for f in imageio.mimread(path)])  # (T, H, W, 3)
+    video = torch.from_numpy(frames).permute(0, 3, 1, 2)[None].contiguous()
+    try:
+        logger.log_video("result_gait", video, step=step)
+    except Exception as err:  # noqa: BLE001  (each backend fails its own way without its codec)
+        logging.getLogger("runfolder").warning(
+            "the %s logger did not take the gait video (%s); it is in %s", cfg.backend, err, path
+        )

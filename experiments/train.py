@@ -6,8 +6,9 @@
     python experiments/train.py resume=true hydra.run.dir=outputs/train/<run>
 
 Run folder (Hydra's): config.yaml (resolved), invocations.jsonl (each start and resume,
-with any changed key), episodes.csv (one row per episode), logs/ (torchrl CSVLogger
-scalars), checkpoint.pt (every algo.checkpoint_every episodes: actor, critic with its EM
+with any changed key), episodes.csv (one row per episode), logs/ or wandb/ (with
+logger=csv, tensorboard, wandb or mlflow: the same scalars through torchrl's logger, and
+the result's gait video where the backend takes one), checkpoint.pt (every algo.checkpoint_every episodes: actor, critic with its EM
 statistics, optimiser, RNG states, episode counter, history, the result so far; the one
 before it is kept as checkpoint.prev.pt), learning_curves.png, and a folder of walk.py's
 pictures and video for each controller: result/ (the run's result: the best controller
@@ -44,6 +45,8 @@ from runfolder import (  # noqa: E402
     check_fresh,
     fault_point,
     finish,
+    log_gait_video,
+    make_logger,
     record_invocation,
     resumed_config,
     run_config,
@@ -82,18 +85,6 @@ def write_episodes(path: Path, rows: list[dict]) -> None:
     w.writeheader()
     w.writerows(rows)
     write_atomic(path, buf.getvalue())
-
-
-def truncate_scalar_logs(folder: Path, next_step: int) -> None:
-    """Drop rows at or after ``next_step`` from torchrl's CSV scalars (an interrupted
-    run may have logged episodes past its last checkpoint); each file atomically."""
-    for f in folder.rglob("*.csv"):
-        keep = [
-            line
-            for line in f.read_text().splitlines()
-            if line and int(float(line.split(",")[0])) < next_step
-        ]
-        write_atomic(f, "".join(x + "\n" for x in keep))
 
 
 def save_checkpoint(path: Path, state, cfg_yaml: str) -> None:
@@ -152,13 +143,7 @@ def run(dcfg: DictConfig) -> None:
     record_invocation(out, resume=bool(dcfg.resume), from_episode=state.episode,
                       changed=changed)  # fmt: skip
     write_episodes(out / "episodes.csv", state.history)
-    logger = None
-    if cfg.logger.backend == "csv":
-        from torchrl.record.loggers.csv import CSVLogger
-
-        if dcfg.resume:
-            truncate_scalar_logs(out / "logs", state.episode)
-        logger = CSVLogger(exp_name="logs", log_dir=str(out))
+    logger = make_logger(cfg.logger, out, state.episode if dcfg.resume else None)
 
     # --- loop
     bar = Progress(total=cfg.algo.episodes, initial=state.episode, desc="episodes")
@@ -204,6 +189,9 @@ def run(dcfg: DictConfig) -> None:
         (out / name).mkdir(exist_ok=True)
         run_walk(WalkRunConfig(env=cfg.env, cpg=cfg.cpg, actor=actor, criterion=cfg.criterion,
                                video=cfg.video, seed=cfg.seed), out / name)  # fmt: skip
+    if logger is not None:
+        log_gait_video(logger, cfg.logger, out / "result" / f"walk.{cfg.video.format}",
+                       result["episodes"])  # fmt: skip
     last = [m for m in result["history"] if m.get("eval_walks") is not None
             and m["episode"] >= result["episodes"] - 500]  # fmt: skip
     summary = {

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = ["algo.episodes=4", "algo.eval_every=2", "algo.checkpoint_every=2", "env.episode_s=0.5",
+TINY = ["algo.episodes=4", "algo.eval_every=2", "algo.checkpoint_every=2", "env.episode_s=0.5", "logger=csv",
         "critic=ngnet_reduced", "video.enabled=false", "evaluation.long_s=1",
         "evaluation.push_impulses_ns=[20]", "criterion.duration_s=1", "criterion.window_s=0.5"]  # fmt: skip
 
@@ -247,3 +247,39 @@ def test_progress_off_a_terminal_is_plain_periodic_lines():
     bar = Progress(total=100, every_s=3600.0, stream=quiet)
     bar.update(50)
     assert quiet.getvalue() == ""  # within the period: nothing
+
+
+def _returns(folder: Path) -> list[float]:
+    return [float(r["return"]) for r in rows(folder / "episodes.csv")]
+
+
+def test_tensorboard_logger_writes_the_episode_scalars(tmp_path):
+    pytest.importorskip("tensorboard", reason="pip install tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    proc = train([*TINY, "algo.episodes=5", "logger=tensorboard", f"hydra.run.dir={tmp_path}"])
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    acc = EventAccumulator(str(tmp_path / "logs"))
+    acc.Reload()
+    got = [(e.step, e.value) for e in acc.Scalars("return")]
+    want = list(enumerate(_returns(tmp_path)))
+    assert [s for s, _ in got] == [s for s, _ in want]
+    assert [v for _, v in got] == pytest.approx([v for _, v in want], rel=1e-6)  # float32
+
+
+def test_wandb_offline_logger_writes_the_episode_scalars(tmp_path):
+    """Offline (no network): every episode's return, as episodes.csv has it, is in the
+    run's transaction log."""
+    pytest.importorskip("wandb", reason="pip install wandb")
+    proc = train([*TINY, "algo.episodes=5", "logger=wandb", f"hydra.run.dir={tmp_path}"])
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    (log_file,) = (tmp_path / "wandb").glob("offline-run-*/run-*.wandb")
+    data = log_file.read_bytes()
+    returns = [r["return"] for r in rows(tmp_path / "episodes.csv")]
+    assert len(returns) == 5 and all(v.encode() in data for v in returns)
+
+
+def test_an_unknown_logger_is_refused(tmp_path):
+    proc = train([*TINY, "logger.backend=neptune", f"hydra.run.dir={tmp_path}"])
+    assert proc.returncode != 0 and "logger.backend" in proc.stderr
+    assert not (tmp_path / "episodes.csv").exists()
