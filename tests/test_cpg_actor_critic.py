@@ -314,3 +314,24 @@ def test_the_compatible_regression_recovers_a_linear_return():
     state, algo = small_run(4, name="cpg_nac", nac_critic="compatible")  # 2 episodes, 8 gains
     with pytest.raises(ValueError, match="nac_window"):
         train(state, algo)
+
+
+def test_correlated_noise_is_ar1_with_the_same_sigma():
+    """rho = 0.9: lag-1 autocorrelation 0.9 and marginal sigma 0.5 (20000 steps of 64
+    sub-envs); rho = 0 draws exactly the white noise; restart begins a new process."""
+    noise = FlexorNoise(0.5, seed=3, corr=0.9)
+    eps = torch.stack([noise(torch.zeros(64, 12))[:, 0::2] for _ in range(400)])  # (T, 64, 6)
+    e = eps[50:].reshape(350, -1).double()
+    assert float(e.std()) == pytest.approx(0.5, rel=0.03)
+    lag1 = float((e[1:] * e[:-1]).mean() / (e * e).mean())
+    assert lag1 == pytest.approx(0.9, abs=0.01)
+    white, ref = FlexorNoise(0.5, seed=3), torch.Generator().manual_seed(3)
+    torch.testing.assert_close(
+        white(torch.zeros(4, 12))[:, 0::2], 0.5 * torch.randn(4, 6, generator=ref)
+    )
+    noise.restart()
+    g = torch.Generator()
+    g.set_state(noise.generator.get_state())
+    torch.testing.assert_close(
+        noise(torch.zeros(64, 12))[:, 0::2], 0.5 * torch.randn(64, 6, generator=g)
+    )

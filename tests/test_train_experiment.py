@@ -122,7 +122,7 @@ def test_resume_refuses_changed_keys_and_changes_nothing(tmp_path):
                   "critic.ngnet.max_units=7", f"hydra.run.dir={tmp_path}"])  # fmt: skip
     assert proc.returncode != 0
     msg = proc.stderr.strip().splitlines()[-1]
-    assert "algo.actor_lr (0.01 in the run, 0.5 given)" in msg
+    assert "algo.actor_lr (0.03 in the run, 0.5 given)" in msg
     assert "algo.optimizer ('adam' in the run, 'sgd' given)" in msg
     assert "critic.ngnet.max_units (100 in the run, 7 given)" in msg
     assert "Traceback" not in proc.stderr

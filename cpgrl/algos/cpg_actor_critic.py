@@ -55,6 +55,8 @@ class AlgoConfig:
         noise_sigma: exploration: standard deviation of the Gaussian noise on each of the
             six flexor inputs (the extensor gets the negative, as in the feedback).
         noise_decay, noise_min: per-episode decay of sigma, and its floor.
+        noise_corr: the exploration's correlation from one RL step to the next (0: white,
+            the paper's; rho: an AR(1) process with the same sigma, see ``FlexorNoise``).
         actor_lr: actor step size; optimizer: ``"sgd"`` or ``"adam"``.
         grad_normalize: ``"mean"`` (divide the summed gradient by the trajectory length)
             or ``"sum"`` (the paper's eq. 9 as written).
@@ -103,7 +105,8 @@ class AlgoConfig:
     noise_sigma: float = 0.5
     noise_decay: float = 1.0
     noise_min: float = 0.1
-    actor_lr: float = 0.01
+    noise_corr: float = 0.0
+    actor_lr: float = 0.03
     optimizer: str = "adam"
     grad_normalize: str = "mean"
     grad_at: str = "executed"
@@ -134,6 +137,7 @@ class AlgoConfig:
         check_float("algo.noise_sigma", self.noise_sigma, 0.0)
         check_float("algo.noise_decay", self.noise_decay, 0.0, 1.0, lo_open=True)
         check_float("algo.noise_min", self.noise_min, 0.0)
+        check_float("algo.noise_corr", self.noise_corr, 0.0, 1.0, hi_open=True)
         check_float("algo.actor_lr", self.actor_lr, 0.0, lo_open=True)
         check_choice("algo.optimizer", self.optimizer, ("sgd", "adam"))
         check_choice("algo.grad_normalize", self.grad_normalize, ("mean", "sum"))
@@ -157,18 +161,33 @@ class AlgoConfig:
 
 class FlexorNoise(nn.Module):
     """Adds ``kron(eps, (1, -1))``, ``eps ~ N(0, sigma^2 I_6)``, to the 12 actor outputs
-    (the extensor's noise mirrors the flexor's, as its feedback does). Owns its generator."""
+    (the extensor's noise mirrors the flexor's, as its feedback does). Owns its generator.
 
-    def __init__(self, sigma: float, seed: int):
+    With ``corr = rho > 0`` the noise is an AR(1) process in time, ``eps_t = rho eps_{t-1}
+    + sqrt(1 - rho^2) xi_t`` (the same marginal ``sigma``; correlation time ``-dt / ln rho``),
+    restarted by :meth:`restart` at each episode's start."""
+
+    def __init__(self, sigma: float, seed: int, corr: float = 0.0):
         super().__init__()
         self.sigma = float(sigma)
+        self.corr = float(corr)
         self.generator = torch.Generator().manual_seed(int(seed))
         self.register_buffer("sign", torch.tensor([1.0, -1.0]))
+        self._z = None  # the AR(1) state in units of sigma
+
+    def restart(self) -> None:
+        self._z = None
 
     def forward(self, action: torch.Tensor) -> torch.Tensor:
         if self.sigma <= 0:
             return action
-        eps = torch.randn(*action.shape[:-1], 6, generator=self.generator) * self.sigma
+        xi = torch.randn(*action.shape[:-1], 6, generator=self.generator)
+        if self.corr > 0:
+            z = self._z
+            fresh = z is None or z.shape != xi.shape
+            xi = xi if fresh else self.corr * z + math.sqrt(1.0 - self.corr**2) * xi
+            self._z = xi
+        eps = xi * self.sigma
         return action + (eps[..., :, None] * self.sign).reshape(action.shape).to(action.dtype)
 
 
@@ -316,7 +335,7 @@ def build(env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, actor_cfg: ActorConfig,
     params = [p for p in actor.parameters() if p.requires_grad]
     opt_cls = torch.optim.SGD if algo.optimizer == "sgd" else torch.optim.Adam
     optimizer = opt_cls(params, lr=algo.actor_lr)
-    noise = FlexorNoise(algo.noise_sigma, seed=10_007 * seed + 1)
+    noise = FlexorNoise(algo.noise_sigma, seed=10_007 * seed + 1, corr=algo.noise_corr)
     return TrainState(actor, critic, optimizer, noise, env)
 
 
@@ -367,6 +386,7 @@ def train(
         t0 = time.perf_counter()
         # --- phase 1: roll out episodes with the actor fixed, plus exploration noise
         # (env.fast_rollout: torchrl's env.rollout to the bit, without its per-step cost)
+        state.noise.restart()  # each episode's (batch's) noise starts afresh
         with torch.no_grad():
             if n_batch == 1:
                 episodes = [env.fast_rollout(policy, max_steps)]
