@@ -80,8 +80,9 @@ def test_the_config_groups_compose_to_what_they_say():
     from cpgrl.cpg.feedback import initial_gains
 
     assert initial_gains(zero.actor).abs().sum() == 0
-    assert config.to_dataclass(load("train", ["logger=none"])).logger.backend == "none"
-    assert config.to_dataclass(load("train")).logger.backend == "csv"
+    assert config.to_dataclass(load("train")).logger.backend == "none"  # episodes.csv only
+    for backend in ("csv", "tensorboard", "wandb", "mlflow"):
+        assert config.to_dataclass(load("train", [f"logger={backend}"])).logger.backend == backend
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
         swept = compose(config_name="train", overrides=["+sweep=seeds5"], return_hydra_config=True)
     assert str(swept.hydra.sweeper.params.seed) == "0,1,2,3,4"
