@@ -1,13 +1,21 @@
 # experiments/train_ppo.py: TorchRL's PPO (schema: cpgrl.config.PPORunConfig)
-#   python experiments/train_ppo.py ppo.env=torque      # MLP on the six joint torques
-#   python experiments/train_ppo.py ppo.env=virtual     # MLP over the virtual system's u
+#   python experiments/train_ppo.py                                # PPO-torque at 5 ms, 5M frames
+#   python experiments/train_ppo.py env.reward.preset=locomotion   # the gymnasium walkers' reward
+#   python experiments/train_ppo.py ppo.env=virtual                # an MLP over the CPG's input u
+#   python experiments/train_ppo.py ppo.env=cpg ppo.episodes=3000  # CPG-PPO: the feedback gains
+# PPO runs on the native backend by default (env.backend=native: millions of frames);
+# env.backend=bullet for PyBullet.
 defaults:
   - ppo_schema
   - env: virtual
   - cpg: taga
+  - actor: random_small
+  - logger: none
   - _self_
 
 seed: 0
+env:
+  backend: native
 
 hydra:
   run:

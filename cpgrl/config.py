@@ -156,14 +156,18 @@ class CMAESRunConfig:
 
 @dataclass
 class PPORunConfig:
-    """``experiments/train_ppo.py``: TorchRL's PPO on the torque or the virtual env."""
+    """``experiments/train_ppo.py``: TorchRL's PPO on the torque or the virtual env, or
+    CPG-PPO (``ppo.env=cpg``: the feedback actor from ``actor``'s initial gains)."""
 
-    env: VirtualEnvConfig = field(default_factory=VirtualEnvConfig)
+    env: VirtualEnvConfig = field(default_factory=lambda: VirtualEnvConfig(backend="native"))
     cpg: CPGConfig = field(default_factory=CPGConfig)
+    actor: ActorConfig = field(default_factory=ActorConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     criterion: WalkCriterion = field(default_factory=WalkCriterion)
     evaluation: EvalConfig = field(default_factory=EvalConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
     seed: int = 0
+    resume: bool = False
     torch_threads: int = 1
 
     def __post_init__(self):

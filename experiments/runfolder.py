@@ -299,3 +299,30 @@ def log_gait_video(logger, cfg, path: Path, step: int) -> None:
         logging.getLogger("runfolder").warning(
             "the %s logger did not take the gait video (%s); it is in %s", cfg.backend, err, path
         )
+
+
+def start_run(out: Path, dcfg: DictConfig, schema: type, method: str,
+              resumable: tuple[str, ...]) -> tuple:  # fmt: skip
+    """``(config, its DictConfig, checkpoint or None, changed keys)`` of a fresh start
+    (the folder must hold no run) or a resume (the folder's config, the command line
+    allowed to change only ``resumable`` keys, the latest readable checkpoint of
+    ``method``: None for a run killed before its first one)."""
+    from cpgrl import checkpoint
+
+    if not dcfg.resume:
+        check_fresh(out)
+        return run_config(dcfg), dcfg, None, {}
+    run_dcfg, changed = resumed_config(out, dcfg, resumable)
+    cfg = run_config(run_dcfg, schema)
+    try:
+        saved = checkpoint.load_latest(out / "checkpoint.pt", method)
+    except checkpoint.CheckpointError as err:
+        raise RunError(str(err)) from None
+    if saved is not None:  # the checkpoint was made under config.yaml's config
+        ck_cfg = OmegaConf.create(saved["config"])
+        for key in resumable:
+            OmegaConf.update(ck_cfg, key, OmegaConf.select(run_dcfg, key), merge=False)
+        if to_yaml(ck_cfg) != to_yaml(run_dcfg):
+            raise RunError(f"{out / 'config.yaml'} no longer matches the config its checkpoint "
+                           "was made with (edited by hand?); restore it to resume")  # fmt: skip
+    return cfg, run_dcfg, saved, changed

@@ -35,23 +35,21 @@ from pathlib import Path
 
 import hydra
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from runfolder import (  # noqa: E402
     Progress,
     RunError,
-    check_fresh,
     fault_point,
     finish,
     log_gait_video,
     make_logger,
     record_invocation,
-    resumed_config,
-    run_config,
     run_folder,
     save_config,
+    start_run,
     to_yaml,
     write_atomic,
 )
@@ -93,28 +91,6 @@ def save_checkpoint(path: Path, state, cfg_yaml: str) -> None:
                     before_replace=lambda: fault_point("checkpoint_write"))  # fmt: skip
 
 
-def start(out: Path, dcfg: DictConfig) -> tuple[TrainRunConfig, DictConfig, dict | None, dict]:
-    """The run's config, its checkpoint (None for a fresh start or a run killed before
-    its first checkpoint) and the keys changed on resume."""
-    if not dcfg.resume:
-        check_fresh(out)
-        return run_config(dcfg), dcfg, None, {}
-    run_dcfg, changed = resumed_config(out, dcfg, RESUMABLE)
-    cfg = run_config(run_dcfg, TrainRunConfig)
-    try:
-        saved = checkpoint.load_latest(out / "checkpoint.pt", METHOD)
-    except checkpoint.CheckpointError as err:
-        raise RunError(str(err)) from None
-    if saved is not None:  # the checkpoint was made under config.yaml's config
-        ck_cfg = OmegaConf.create(saved["config"])
-        for key in RESUMABLE:
-            OmegaConf.update(ck_cfg, key, OmegaConf.select(run_dcfg, key), merge=False)
-        if to_yaml(ck_cfg) != to_yaml(run_dcfg):
-            raise RunError(f"{out / 'config.yaml'} no longer matches the config its checkpoint "
-                           "was made with (edited by hand?); restore it to resume")  # fmt: skip
-    return cfg, run_dcfg, saved, changed
-
-
 @hydra.main(version_base="1.3", config_path="../conf", config_name="train")
 def main(dcfg: DictConfig) -> None:
     try:
@@ -127,7 +103,7 @@ def run(dcfg: DictConfig) -> None:
     t_start = time.perf_counter()
     out = run_folder()
     ckpt = out / "checkpoint.pt"
-    cfg, run_dcfg, saved, changed = start(out, dcfg)
+    cfg, run_dcfg, saved, changed = start_run(out, dcfg, TrainRunConfig, METHOD, RESUMABLE)
     torch.set_num_threads(cfg.torch_threads)
 
     # --- build env, actor, critic, optimiser (and restore the checkpoint's state)

@@ -1,8 +1,12 @@
-"""TorchRL's PPO on both envs: a tiny budget end to end, and the recipe's run folder."""
+"""TorchRL's PPO on the biped: the policies, the control interval, frame and episode
+counts, CPG-PPO's distribution, and the recipe's exact resume after a kill."""
 
 from __future__ import annotations
 
+import csv
 import json
+import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -10,56 +14,128 @@ from pathlib import Path
 import pytest
 import torch
 
-from cpgrl.baselines.ppo import PPOConfig, build_modules, make_env, run_ppo
+from cpgrl.baselines.ppo import (
+    MirroredNormal,
+    PPOConfig,
+    build,
+    env_config,
+    frames_per_batch,
+    run_ppo,
+)
+from cpgrl.cpg.feedback import ActorConfig, FeedbackActor
 from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs.virtual import VirtualEnvConfig
 from cpgrl.gait import WalkCriterion
 
 ROOT = Path(__file__).resolve().parents[1]
 CRIT = WalkCriterion(duration_s=1.0, window_s=0.5, min_touchdowns=0)
+NATIVE = VirtualEnvConfig(backend="native", episode_s=0.1)
 
 
-@pytest.mark.parametrize("kind,n_act,n_obs", [("torque", 6, 14), ("virtual", 12, 38)])
-def test_modules_fit_the_env(kind, n_act, n_obs):
-    env = make_env(kind, VirtualEnvConfig(), CPGConfig(), seed=0)
-    td = env.reset()
-    assert td["observation"].shape == (n_obs,)
-    actor, _ = build_modules(env, PPOConfig(env=kind))
+@pytest.mark.parametrize("kind,n_act,n_obs,dt", [("torque", 6, 14, 0.005), ("virtual", 12, 38, 0.03),
+                                                 ("cpg", 12, 38, 0.03)])  # fmt: skip
+def test_policies_fit_their_env_and_interval(kind, n_act, n_obs, dt):
+    state = build(NATIVE, CPGConfig(), PPOConfig(env=kind, num_envs=2), seed=0)
+    assert state.env.base_env.config.control_dt == pytest.approx(dt)
+    td = state.env.reset()
+    assert td["observation"].shape == (2, n_obs)
     with torch.no_grad():
-        a = actor(td)["action"]
-    assert a.shape == (n_act,) and env.action_spec.is_in(a)
+        a = state.actor(td)["action"]
+    assert a.shape == (2, n_act) and torch.isfinite(a).all()
+    if kind != "cpg":
+        assert state.env.action_spec.is_in(a)
 
 
-@pytest.mark.parametrize("kind", ["torque", "virtual"])
-def test_tiny_budget_runs_and_counts_episodes(kind):
-    cfg = PPOConfig(
-        env=kind, episodes=8, frames_per_batch=100, minibatch_size=50, epochs=2, eval_every=1
+def test_the_control_interval_is_the_ppo_setting():
+    for n, dt in ((5, 0.005), (10, 0.010), (30, 0.030)):
+        cfg = env_config("torque", NATIVE, PPOConfig(env="torque", n_substeps=n))
+        assert cfg.control_dt == pytest.approx(dt)
+
+
+def test_mirrored_normal_is_the_cpg_actor_critics_exploration():
+    """Extensor noise mirrors the flexor's; the density and entropy are the six flexor
+    Normals' (closed form)."""
+    g = torch.Generator().manual_seed(0)
+    loc, scale = torch.randn(5, 12, generator=g), torch.rand(5, 6, generator=g) + 0.2
+    d = MirroredNormal(loc, scale)
+    u = d.sample((3,))
+    eps = u - loc
+    torch.testing.assert_close(eps[..., 1::2], -eps[..., 0::2])
+    want = torch.distributions.Normal(loc[..., 0::2], scale).log_prob(u[..., 0::2]).sum(-1)
+    torch.testing.assert_close(d.log_prob(u), want)
+    torch.testing.assert_close(
+        d.entropy(), (0.5 * math.log(2 * math.pi * math.e) + scale.log()).sum(-1)
     )
-    out = run_ppo(VirtualEnvConfig(episode_s=0.5), CPGConfig(), cfg, seed=0, criterion=CRIT)
-    # episodes are counted from done flags: a 0.5 s limit is 17 steps, so 100 frames hold >= 5
-    assert out["episodes"] >= 8 and out["history"][0]["episodes"] >= 5
-    assert all("eval_walks" in h for h in out["history"])
+    assert torch.equal(d.deterministic_sample, loc)
 
 
-def test_recipe_runs(tmp_path):
-    args = ["ppo.env=torque", "ppo.episodes=6", "ppo.frames_per_batch=100", "ppo.minibatch_size=50",
-            "ppo.epochs=1", "env.episode_s=0.5", "criterion.duration_s=1", "criterion.window_s=0.5",
-            f"hydra.run.dir={tmp_path}"]  # fmt: skip
-    proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "train_ppo.py"), *args],
-                          capture_output=True, text=True, timeout=300, cwd=ROOT)  # fmt: skip
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    summary = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert summary["method"] == "ppo_torque" and summary["episodes"] >= 6
-    for name in ("config.yaml", "episodes.csv", "checkpoint.pt", "summary.json"):
-        assert (tmp_path / name).stat().st_size > 0
+def test_cpg_ppo_mean_is_the_feedback_actor():
+    state = build(NATIVE, CPGConfig(), PPOConfig(env="cpg", num_envs=2, init_sigma=0.3), seed=0,
+                  actor_cfg=ActorConfig(preset="taga"))  # fmt: skip
+    td = state.env.reset()
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        a = state.actor(td)["action"]
+    want = FeedbackActor(ActorConfig(preset="taga"))(td["sensors"], td["cpg", "y"])
+    torch.testing.assert_close(a, want)
+    torch.testing.assert_close(state.actor.module[0].module.log_scale.exp(), torch.full((6,), 0.3))
 
 
-def test_tiny_multirun_over_both_envs(tmp_path):
-    args = ["-m", "ppo.env=torque,virtual", "ppo.episodes=3", "ppo.frames_per_batch=60", "ppo.minibatch_size=30",
-            "ppo.epochs=1", "env.episode_s=0.3", "criterion.duration_s=1", "criterion.window_s=0.5",
-            f"hydra.sweep.dir={tmp_path}"]  # fmt: skip
-    proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "train_ppo.py"), *args],
-                          capture_output=True, text=True, timeout=300, cwd=ROOT)  # fmt: skip
+def test_frames_and_episodes_are_counted_per_slot():
+    """0.1 s episodes at 5 ms are 20 steps: a batch is 3 x 20 frames, and a body that
+    cannot fall in 0.1 s ends exactly one episode per sub-env per batch."""
+    cfg = PPOConfig(env="torque", num_envs=3, frames=120, epochs=1, minibatch_size=30,
+                    eval_every_frames=60)  # fmt: skip
+    state = build(NATIVE, CPGConfig(), cfg, seed=0)
+    assert frames_per_batch(state, cfg) == 60
+    out = run_ppo(state, NATIVE, CPGConfig(), cfg, CRIT)
+    assert [h["frames"] for h in out["history"]] == [60, 120]
+    assert [h["episodes"] for h in out["history"]] == [3, 6]
+    assert all("eval_walks" in h for h in out["history"])  # a walk test every 60 frames
+    assert out["history"][1]["wall_s"] > out["history"][0]["wall_s"] > 0
+
+
+def ppo(args, env=None, timeout=300):
+    return subprocess.run([sys.executable, str(ROOT / "experiments" / "train_ppo.py"), *args],
+                          capture_output=True, text=True, timeout=timeout, cwd=ROOT,
+                          env=env)  # fmt: skip
+
+
+TINY = ["ppo.num_envs=2", "ppo.epochs=2", "ppo.minibatch_size=40", "ppo.eval_every_frames=80",
+        "ppo.checkpoint_every=1", "env.episode_s=0.2", "criterion.duration_s=1",
+        "criterion.window_s=0.5", "evaluation.long_s=1", "evaluation.push_impulses_ns=[20]"]  # fmt: skip
+
+
+def rows(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(f)]
+
+
+@pytest.mark.parametrize("kind", ["torque", "cpg"])
+def test_a_killed_run_resumes_to_the_uninterrupted_one(tmp_path, kind):
+    """SIGKILL after the third batch's row (before its checkpoint), then resume=true: the
+    log, the counts and the final policy's evaluation are the uninterrupted run's."""
+    args = [*TINY, f"ppo.env={kind}", "ppo.frames=400"]
+    ref = ppo([*args, f"hydra.run.dir={tmp_path / 'ref'}"])
+    assert ref.returncode == 0, ref.stderr[-3000:]
+    killed = ppo([*args, f"hydra.run.dir={tmp_path / 'run'}"],
+                 env={**os.environ, "CPGRL_FAULT": "episode:3"})  # fmt: skip
+    assert killed.returncode == -9
+    resumed = ppo(["resume=true", f"hydra.run.dir={tmp_path / 'run'}"])
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert rows(tmp_path / "run" / "episodes.csv") == rows(tmp_path / "ref" / "episodes.csv")
+    a, b = (json.loads((tmp_path / d / "summary.json").read_text()) for d in ("run", "ref"))
+    for key in ("frames", "episodes", "final", "final_gains", "first_walk"):
+        assert a[key] == b[key], key
+    # whole batches of 2 slots: 2 x 40 steps of 5 ms (torque), 2 x 7 of 30 ms (cpg)
+    assert a["frames"] == {"torque": 400, "cpg": 406}[kind]
+    assert a["method"] == ("cpg_ppo" if kind == "cpg" else "ppo_torque")
+
+
+def test_tiny_multirun_over_the_three_policies(tmp_path):
+    proc = ppo(["-m", "ppo.env=torque,virtual,cpg", *TINY, "ppo.frames=80",
+                f"hydra.sweep.dir={tmp_path}"], timeout=600)  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-3000:]
     methods = sorted(json.loads(p.read_text())["method"] for p in tmp_path.glob("*/summary.json"))
-    assert methods == ["ppo_torque", "ppo_virtual"]
+    assert methods == ["cpg_ppo", "ppo_torque", "ppo_virtual"]
