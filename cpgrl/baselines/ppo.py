@@ -182,11 +182,11 @@ class MirroredNormal(D.Distribution):
     def _mirror(self, eps: torch.Tensor) -> torch.Tensor:
         return torch.stack([eps, -eps], -1).reshape(*eps.shape[:-1], 12)
 
-    def rsample(self, sample_shape=torch.Size()) -> torch.Tensor:
-        flex = self._flexor.rsample(sample_shape)
+    def rsample(self, sample_shape=()) -> torch.Tensor:
+        flex = self._flexor.rsample(torch.Size(sample_shape))
         return self.loc.expand(*flex.shape[:-1], 12) + self._mirror(flex - self.loc[..., 0::2])
 
-    def sample(self, sample_shape=torch.Size()) -> torch.Tensor:
+    def sample(self, sample_shape=()) -> torch.Tensor:
         with torch.no_grad():
             return self.rsample(sample_shape)
 
