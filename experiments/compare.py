@@ -5,11 +5,11 @@
 Each argument is a run folder or a folder of run folders (train.py, train_cmaes.py or
 train_ppo.py); runs without a summary.json (still running) are skipped and listed.
 Writes ``<out>/comparison.md`` and ``<out>/comparison.csv`` (method, seeds,
-success rate, episodes to walk median and range, simulated and wall seconds to walk
-(medians over the runs that walked), the final controller's 20 s walk-test distance
-where the run measured it) and ``<out>/curves.png`` (against episodes: the fraction of
-the seeds that have walked, and the return and the episode length, median and
-interquartile band across the seeds; a run that stopped drops out of the band). The last
+success rate, episodes to walk median and range, frames, simulated and wall seconds to
+walk (medians over the runs that walked), how many final controllers walk and survive
++-60 N s, their median speed) and ``<out>/curves.png`` (the fraction of the seeds that
+have walked against episodes, frames and wall time, and the return's median and IQR
+against episodes). The last
 stdout line is one JSON object with the table rows.
 """
 
@@ -34,22 +34,28 @@ from cpgrl.viz.curves import smooth  # noqa: E402
 CONTROL_DT = 0.03  # s per RL step of the default virtual system (PPO rows are per frame)
 
 
+def label(summary: dict) -> str:
+    """The method's row name: PPO's carries its reward when it is not the paper's."""
+    method = summary.get("method", "cpg_actor_critic")
+    reward = summary.get("reward", "paper")
+    return method if reward == "paper" else f"{method} ({reward} reward)"
+
+
 def read_run(run: Path) -> dict:
-    """Per-run curve (episodes, simulated seconds, episode length) and walk numbers."""
+    """Per-run curves (against episodes, frames, wall seconds) and walk numbers."""
     with open(run / "episodes.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     summary = (
         json.loads((run / "summary.json").read_text()) if (run / "summary.json").is_file() else {}
     )
-    method = summary.get("method", "cpg_actor_critic")
     if "batch" in (rows[0] if rows else {}):  # PPO: one row per collector batch
         ep = np.array([float(r["episodes"]) for r in rows])
-        sim = np.array([float(r["frames"]) for r in rows]) * CONTROL_DT
+        frames = np.array([float(r["frames"]) for r in rows])
+        sim = frames * float(summary.get("control_interval_s", CONTROL_DT))
         length = np.array([float(r["mean_episode_length_s"] or "nan") for r in rows])
         ret = np.array([float(r.get("mean_episode_return") or "nan") for r in rows])
-        wall = np.cumsum([float(r["wall_s"]) for r in rows])
-        passed = [i for i, r in enumerate(rows) if r.get("eval_walks") == "True"]
-        first = passed[0] if passed else None
+        wall = np.array([float(r["wall_s"]) for r in rows])  # since the start, rollouts included
+        first = next((i for i, r in enumerate(rows) if r.get("eval_walks") == "True"), None)
         to_walk = None if first is None else int(ep[first])
     else:  # one row per episode: a running mean over 20 episodes, as PPO's rows average a batch
         raw = np.array([float(r["episode_length_s"]) for r in rows])
@@ -57,16 +63,16 @@ def read_run(run: Path) -> dict:
         ret = smooth(np.array([float(r.get("return") or "nan") for r in rows]), 20)
         ep = np.arange(1, len(rows) + 1, dtype=float)
         sim = np.cumsum(raw)
+        frames = np.round(sim / CONTROL_DT)
         wall = np.cumsum([float(r["wall_s"]) for r in rows])
         first = next((i for i, r in enumerate(rows) if r.get("eval_walks") == "True"), None)
         to_walk = None if first is None else first + 1
+    at = (lambda x: None) if first is None else (lambda x: float(x[first]))  # noqa: E731
     return {
-        "method": method, "seed": summary.get("seed"), "episodes": ep, "sim_s": sim, "length": length,
-        "return": ret,
-        "episodes_to_walk": to_walk,
-        "sim_s_to_walk": None if first is None else float(sim[first]),
-        "wall_s_to_walk": None if first is None else float(wall[first]),
-        "final_distance_20s_m": (summary.get("final") or {}).get("walk_distance_m"),
+        "method": label(summary), "seed": summary.get("seed"), "episodes": ep, "frames": frames,
+        "sim_s": sim, "wall_s": wall, "length": length, "return": ret,
+        "episodes_to_walk": to_walk, "frames_to_walk": at(frames), "sim_s_to_walk": at(sim),
+        "wall_s_to_walk": at(wall), "final": summary.get("final") or {},
     }  # fmt: skip
 
 
@@ -81,22 +87,31 @@ def table(runs: list[dict]) -> list[dict]:
         def med(k, walked=walked):
             return round(statistics.median([r[k] for r in walked]), 1) if walked else None
 
-        dist = [r["final_distance_20s_m"] for r in rs if r["final_distance_20s_m"] is not None]
+        finals = [r["final"] for r in rs]
+        speeds = [
+            f["speed_mps"] for f in finals if f.get("walks") and f.get("speed_mps") is not None
+        ]
         rows.append({
             "method": method, "seeds": len(rs), "success_rate": round(len(walked) / len(rs), 3),
             "episodes_to_walk_median": med("episodes_to_walk"),
             "episodes_to_walk_min": min((r["episodes_to_walk"] for r in walked), default=None),
             "episodes_to_walk_max": max((r["episodes_to_walk"] for r in walked), default=None),
+            "frames_to_walk_median": med("frames_to_walk"),
             "sim_s_to_walk_median": med("sim_s_to_walk"), "wall_s_to_walk_median": med("wall_s_to_walk"),
-            "final_distance_20s_m_median": round(statistics.median(dist), 2) if dist else None,
+            "final_walks": sum(bool(f.get("walks")) for f in finals),
+            "final_survives_60": sum(bool(f.get("walks")) and min(f.get("largest_push_forward_ns", 0),
+                                     f.get("largest_push_backward_ns", 0)) >= 60 for f in finals),
+            "final_speed_mps_median": round(statistics.median(speeds), 2) if speeds else None,
         })  # fmt: skip
     return rows
 
 
-def success_fraction(runs: list[dict], grid: np.ndarray) -> np.ndarray:
-    """The fraction of the runs whose first walk test passed within ``grid`` episodes."""
-    firsts = np.array([np.inf if r["episodes_to_walk"] is None else r["episodes_to_walk"]
-                       for r in runs])  # fmt: skip
+def success_fraction(
+    runs: list[dict], grid: np.ndarray, key: str = "episodes_to_walk"
+) -> np.ndarray:
+    """The fraction of the runs whose first walk test passed within ``grid`` (episodes,
+    or frames / wall seconds with ``key``)."""
+    firsts = np.array([np.inf if r[key] is None else r[key] for r in runs])
     return (firsts[:, None] <= grid[None, :]).mean(0)
 
 
@@ -115,25 +130,41 @@ def band(runs: list[dict], xkey: str, grid: np.ndarray, ykey: str = "length"):
 
 
 def curves(runs: list[dict], path: Path) -> None:
+    """Four panels: the fraction of seeds that have walked against episodes, frames and
+    wall seconds (log scales: the methods differ by orders of magnitude in the last two),
+    and the return's median and IQR against episodes (a run that stopped at its first walk
+    leaves the band there; the band's right end is then the few runs that went on)."""
     by = defaultdict(list)
     for r in runs:
         by[r["method"]].append(r)
-    fig, axes = plt.subplots(1, 3, figsize=(16, 4))
-    top = max(r["episodes"][-1] for rs in by.values() for r in rs if len(r["episodes"]))
-    grid = np.linspace(0, top, 300)
+    fig, axes = plt.subplots(1, 4, figsize=(20, 4.2))
     for method, rs in sorted(by.items()):
-        (line,) = axes[0].step(grid, success_fraction(rs, grid), where="post",
-                               label=f"{method} ({len(rs)} seeds)")  # fmt: skip
-        for ax, ykey in ((axes[1], "return"), (axes[2], "length")):
-            lo, mid, hi = band(rs, "episodes", grid, ykey)
-            ax.plot(grid, mid, color=line.get_color())
-            ax.fill_between(grid, lo, hi, color=line.get_color(), alpha=0.2)
-    axes[0].set_ylabel("fraction of seeds that have walked")
-    axes[1].set_ylabel("return (running mean of 20), median and IQR")
-    axes[2].set_ylabel("episode length (s), median and IQR")
-    for ax in axes:
-        ax.set_xlabel("episodes")
-    axes[0].legend(fontsize=8)
+        color = None
+        for ax, xkey, key in ((axes[0], "episodes", "episodes_to_walk"), (axes[1], "frames", "frames_to_walk"),
+                              (axes[2], "wall_s", "wall_s_to_walk")):  # fmt: skip
+            top = max(r[xkey][-1] for r in rs if len(r[xkey]))
+            grid = (
+                np.linspace(0, top, 400)
+                if xkey == "episodes"
+                else np.geomspace(max(top, 2) * 1e-4, top, 400)
+            )
+            (line,) = ax.step(grid, success_fraction(rs, grid, key), where="post", color=color,
+                              label=f"{method} ({len(rs)} seeds)")  # fmt: skip
+            color = line.get_color()
+        top = max(r["episodes"][-1] for r in rs if len(r["episodes"]))
+        grid = np.linspace(1, top, 400)
+        lo, mid, hi = band(rs, "episodes", grid, "return")
+        axes[3].plot(grid, mid, color=color)
+        axes[3].fill_between(grid, lo, hi, color=color, alpha=0.2)
+    for ax, xl in zip(axes, ("episodes", "frames (control steps)", "wall time (s)", "episodes")):
+        ax.set_xlabel(xl)
+    for ax in axes[1:3]:
+        ax.set_xscale("log")
+    for ax in axes[:3]:
+        ax.set_ylabel("fraction of seeds that have walked")
+        ax.set_ylim(-0.02, 1.02)
+    axes[3].set_ylabel("episode return (running mean), median and IQR")
+    axes[0].legend(fontsize=8, loc="lower right")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)

@@ -27,21 +27,24 @@ def episodic_run(folder: Path, method: str, walk_at: int | None, n: int = 10, le
                     "eval_walks": "True" if e == walk_at else "",
                 }
             )
-    (folder / "summary.json").write_text(
-        json.dumps({"method": method, "final": {"walk_distance_m": 10.0}})
-    )
+    (folder / "summary.json").write_text(json.dumps({"method": method, "final": {
+        "walks": walk_at is not None, "speed_mps": 1.0, "largest_push_forward_ns": 60.0,
+        "largest_push_backward_ns": 80.0}}))  # fmt: skip
 
 
 def ppo_run(folder: Path, walk_batch: int | None):
     folder.mkdir(parents=True)
     with open(folder / "episodes.csv", "w", newline="") as f:
-        cols = ["batch", "episodes", "frames", "mean_episode_length_s", "wall_s", "eval_walks"]
+        cols = ["batch", "episodes", "frames", "mean_episode_length_s", "mean_episode_return",
+                "wall_s", "eval_walks"]  # fmt: skip
         w = csv.DictWriter(f, fieldnames=cols)
         w.writeheader()
         for b in range(4):
             w.writerow({"batch": b, "episodes": 10 * (b + 1), "frames": 100 * (b + 1), "mean_episode_length_s": 0.3,
-                        "wall_s": 1.0, "eval_walks": "True" if b == walk_batch else "False"})  # fmt: skip
-    (folder / "summary.json").write_text(json.dumps({"method": "ppo_torque"}))
+                        "mean_episode_return": 2.0, "wall_s": 1.0 * (b + 1),  # since the start
+                        "eval_walks": "True" if b == walk_batch else "False"})  # fmt: skip
+    (folder / "summary.json").write_text(json.dumps({"method": "ppo_torque", "reward": "locomotion",
+                                                     "control_interval_s": 0.005}))  # fmt: skip
 
 
 def test_compare_table_and_figure(tmp_path):
@@ -53,7 +56,7 @@ def test_compare_table_and_figure(tmp_path):
     proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "compare.py"), str(tmp_path / "ac"),
                            str(tmp_path / "ppo"), "--out", str(out)], capture_output=True, text=True, check=True)  # fmt: skip
     rows = {r["method"]: r for r in json.loads(proc.stdout.strip().splitlines()[-1])}
-    ac, ppo = rows["cpg_actor_critic"], rows["ppo_torque"]
+    ac, ppo = rows["cpg_actor_critic"], rows["ppo_torque (locomotion reward)"]
     assert ac["seeds"] == 3 and ac["success_rate"] == round(2 / 3, 3)
     # walks after 4 and 8 episodes: median 6; 2 s episodes: 8 and 16 simulated s; 0.5 s wall each
     assert (
@@ -62,9 +65,12 @@ def test_compare_table_and_figure(tmp_path):
         ac["episodes_to_walk_max"],
     ) == (6, 4, 8)
     assert ac["sim_s_to_walk_median"] == 12.0 and ac["wall_s_to_walk_median"] == 3.0
-    assert ac["final_distance_20s_m_median"] == 10.0
-    # PPO walks at batch 2: 30 episodes, 300 frames of 30 ms, 3 s of wall
-    assert ppo["episodes_to_walk_median"] == 30 and ppo["sim_s_to_walk_median"] == 9.0
+    assert (ac["final_walks"], ac["final_survives_60"], ac["final_speed_mps_median"]) == (2, 2, 1.0)
+    # episodic frames are 30 ms control steps: 4 and 8 episodes of 2 s are 267 and 533
+    assert ac["frames_to_walk_median"] == 400.0
+    # PPO walks at batch 2: 30 episodes, 300 frames of 5 ms, 3 s of wall
+    assert ppo["episodes_to_walk_median"] == 30 and ppo["sim_s_to_walk_median"] == 1.5
+    assert ppo["frames_to_walk_median"] == 300
     assert ppo["wall_s_to_walk_median"] == 3.0
     assert (out / "curves.png").stat().st_size > 0 and (out / "comparison.csv").is_file()
     assert "| cpg_actor_critic | 3 |" in (out / "comparison.md").read_text()
