@@ -113,7 +113,7 @@ class AlgoConfig:
     critic_warmup: int = 0
     episodes_per_update: int = 1
     rollout_batch: int = 1
-    natural_step: float = 0.05
+    natural_step: float = 0.1
     fisher_damping: float = 1e-3
     nac_critic: str = "ngnet"
     nac_window: int = 0
