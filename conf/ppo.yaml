@@ -12,12 +12,30 @@ defaults:
   - actor: random_small
   - logger: none
   - _self_
+  - experiment: null  # conf/experiment/*.yaml: the docs' published runs
 
 seed: 0
 env:
   backend: native
 
 hydra:
+  help:
+    app_name: train_ppo.py
+    # only the groups this recipe reads (Hydra lists every group under conf/ otherwise)
+    template: |-
+      ${hydra.help.header}
+      == Configuration groups this recipe uses (group=option) ==
+      env (virtual), cpg (taga), actor (random_small, taga, zero), logger (none, csv, tensorboard, wandb, mlflow), sweep (local_parallel, seeds5, slurm)
+
+      == Main keys ==
+      ppo.env=torque|virtual|cpg; ppo.frames; env.reward.preset=paper|locomotion; resume=true
+
+      == Config ==
+      Override anything in the config (foo.bar=value)
+
+      $CONFIG
+
+      ${hydra.help.footer}
   run:
     dir: outputs/ppo/${now:%Y-%m-%d_%H-%M-%S}_${ppo.env}_seed${seed}
   sweep:

@@ -5,12 +5,29 @@ defaults:
   - robustness_schema
   - env: virtual
   - cpg: taga
+  - actor: taga
   - _self_
 
-actor:
-  preset: taga
+seed: 0
 
 hydra:
+  help:
+    app_name: robustness.py
+    # only the groups this recipe reads (Hydra lists every group under conf/ otherwise)
+    template: |-
+      ${hydra.help.header}
+      == Configuration groups this recipe uses (group=option) ==
+      env (virtual), cpg (taga), actor (random_small, taga, zero)
+
+      == Main keys ==
+      from_run=<run folder> controller=result|final|first_walk; battery.*
+
+      == Config ==
+      Override anything in the config (foo.bar=value)
+
+      $CONFIG
+
+      ${hydra.help.footer}
   run:
     dir: outputs/robustness/${now:%Y-%m-%d_%H-%M-%S}
   sweep:

@@ -11,6 +11,7 @@ defaults:
   - algo: cpg_actor_critic
   - logger: none
   - _self_
+  - experiment: null  # conf/experiment/*.yaml: the docs' published runs
 
 seed: 0
 

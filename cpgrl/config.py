@@ -25,7 +25,7 @@ from cpgrl.envs.virtual import VirtualEnvConfig
 from cpgrl.evaluate import EvalConfig
 from cpgrl.gait import WalkCriterion
 from cpgrl.robustness import BatteryConfig
-from cpgrl.validation import check_choice, check_float, check_int
+from cpgrl.validation import check_choice, check_float, check_int, choice_enum
 
 
 @dataclass
@@ -87,6 +87,7 @@ class WalkRunConfig:
 
 
 LOGGER_BACKENDS = ("none", "csv", "tensorboard", "wandb", "mlflow")
+LoggerBackend = choice_enum("LoggerBackend", LOGGER_BACKENDS)
 
 
 @dataclass
@@ -105,7 +106,7 @@ class LoggerConfig:
         video: also log the result controller's gait video through the logger's video API.
     """
 
-    backend: str = "none"
+    backend: LoggerBackend = LoggerBackend.none
     project: str = "cpgrl"
     wandb_mode: str = "offline"
     video: bool = True
@@ -166,6 +167,7 @@ class PPORunConfig:
     criterion: WalkCriterion = field(default_factory=WalkCriterion)
     evaluation: EvalConfig = field(default_factory=EvalConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
+    video: VideoConfig = field(default_factory=lambda: VideoConfig(enabled=False))
     seed: int = 0
     resume: bool = False
     torch_threads: int = 1

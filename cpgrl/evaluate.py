@@ -118,6 +118,42 @@ def rollout_policy(env, policy, duration_s: float) -> list[dict[str, np.ndarray]
     return trajs
 
 
+def rollout_recorded(env, policy, frame_every_s: float | None = None,
+                     frame_size: tuple[int, int] = (320, 240)) -> dict[str, np.ndarray]:  # fmt: skip
+    """One noise-free episode of ``policy`` on an unbatched ``env`` (a biped env or a
+    ``TransformedEnv`` on one) up to its time limit, recorded.
+
+    Returns:
+        numpy arrays by name (``"time"``, ``"hip_pos"``, ``"theta"``, ..., ``"cpg_y"`` where
+        the env has a CPG), each starting with the initial state at t = 0, plus ``"fell"``
+        (bool array of one), the ground's profile, and ``"frames"`` (``(F, H, W, 3)``
+        uint8, when ``frame_every_s`` is set).
+    """
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    base = getattr(env, "base_env", env)
+    frames = []
+    every = None if frame_every_s is None else max(1, round(frame_every_s / base.config.control_dt))
+
+    def grab(e, td):
+        if every is not None and len(frames) < 10_000 and int(base._steps[0]) % every == 0:
+            frames.append(base.render(0, width=frame_size[0], height=frame_size[1]))
+
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        start = env.reset()
+        if every is not None:
+            frames.append(base.render(0, width=frame_size[0], height=frame_size[1]))
+        td = env.rollout(base.config.max_steps, policy=policy, tensordict=start, auto_reset=False,
+                         callback=grab if every is not None else None)  # fmt: skip
+    out = trajectory_arrays(start, td)
+    out["ground_x"], out["ground_z"] = base.terrain.profile(
+        float(out["hip_pos"][:, 0].min()) - 1.0, float(out["hip_pos"][:, 0].max()) + 1.0
+    )
+    if every is not None:
+        out["frames"] = np.stack(frames)
+    return out
+
+
 def rollout_controller(
     env_config: VirtualEnvConfig,
     cpg_config: CPGConfig,
@@ -127,40 +163,11 @@ def rollout_controller(
     frame_size: tuple[int, int] = (320, 240),
     seed: int = 0,
 ) -> dict[str, np.ndarray]:
-    """Run ``actor`` (no exploration noise) for up to ``duration_s`` on a fresh env.
-
-    Returns:
-        numpy arrays by name (``"time"``, ``"hip_pos"``, ``"theta"``, ..., ``"cpg_y"``),
-        each starting with the initial state at t = 0, plus ``"fell"`` (bool array of one)
-        and ``"frames"`` (``(F, H, W, 3)`` uint8, when ``frame_every_s`` is set).
-    """
+    """:func:`rollout_recorded` of a CPG feedback actor on a fresh virtual env of
+    ``duration_s``."""
     cfg = dataclasses.replace(env_config, episode_s=duration_s)
     env = VirtualBipedEnv(cfg, cpg_config, seed=seed)
-    policy = make_actor_module(actor)
-    frames = []
-    every = None if frame_every_s is None else max(1, round(frame_every_s / cfg.control_dt))
-
-    def grab(e, td):
-        if every is not None and len(frames) < 10_000 and int(e._steps[0]) % every == 0:
-            frames.append(e.render(0, width=frame_size[0], height=frame_size[1]))
-
-    with torch.no_grad():
-        start = env.reset()
-        if every is not None:
-            frames.append(env.render(0, width=frame_size[0], height=frame_size[1]))
-        td = env.rollout(
-            cfg.max_steps,
-            policy=policy,
-            tensordict=start,
-            auto_reset=False,
-            callback=grab if every is not None else None,
-        )
-    out = trajectory_arrays(start, td)
-    out["ground_x"], out["ground_z"] = env.terrain.profile(
-        float(out["hip_pos"][:, 0].min()) - 1.0, float(out["hip_pos"][:, 0].max()) + 1.0
-    )
-    if every is not None:
-        out["frames"] = np.stack(frames)
+    out = rollout_recorded(env, make_actor_module(actor), frame_every_s, frame_size)
     env.close()
     return out
 

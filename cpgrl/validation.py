@@ -55,3 +55,21 @@ def _range(lo, hi, lo_open=False, hi_open=False) -> str:
     if lo is None:
         return f" {'<' if hi_open else '<='} {hi:g}"
     return f" in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+
+
+def choice_enum(name: str, values: Iterable[str]) -> type:
+    """A ``str`` Enum of ``values`` for a config field: OmegaConf then checks an override
+    and names the choices in its error (``env.backend=nativ``: "expected one of [bullet,
+    native]"); each member equals, hashes, prints and formats as its string, so code that
+    compares with ``"native"`` or uses it as a key is unchanged."""
+    from enum import Enum
+
+    def _str(self):
+        return str.__str__(self)
+
+    def _format(self, spec):
+        return str.__format__(str.__str__(self), spec)
+
+    cls = Enum(name, {v: v for v in values}, type=str)
+    cls.__str__, cls.__format__ = _str, _format
+    return cls

@@ -1,61 +1,10 @@
 """The robustness battery on one controller: pushes, slopes, steps, loads, the drive u0.
 
-    python experiments/robustness.py actor.preset=taga
-    python experiments/robustness.py actor.gains='[1.5,1.0,1.5,1.5,-3.0,1.5,3.0,1.5]'
-    python experiments/robustness.py from_run=outputs/train/<run> controller=result
-
-Writes into the Hydra run folder: config.yaml, robustness.json (every trial, the
-headline ranges, the controller) and robustness.png (a grid of survived / fell with the
-distance walked; speed against u0 from rest and in a sweep up and down). The last stdout
-line is the headline JSON. With ``from_run`` the controller's env and CPG are the run's.
+The recipe is ``cpgrl.recipes.robustness`` (installed as ``cpgrl-robustness``); this file runs it from a
+source checkout with the same arguments. See that module for its options and run folder.
 """
 
-from __future__ import annotations
-
-import sys
-import time
-from pathlib import Path
-
-import hydra
-from omegaconf import DictConfig
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from runfolder import RunError, dumps, finish, run_config, run_folder, save_config, write_atomic  # noqa: E402
-
-import cpgrl.config  # noqa: E402, F401  (registers the schemas with Hydra)
-from cpgrl import runs  # noqa: E402
-from cpgrl.cpg.feedback import FeedbackActor  # noqa: E402
-from cpgrl.robustness import headline, run_battery  # noqa: E402
-from cpgrl.viz.robustness import battery_figure  # noqa: E402
-
-
-@hydra.main(version_base="1.3", config_path="../conf", config_name="robustness")
-def main(dcfg: DictConfig) -> None:
-    try:
-        run(dcfg)
-    except (RunError, runs.RunFolderError) as err:
-        raise SystemExit(f"robustness.py: {err}") from None
-
-
-def run(dcfg: DictConfig) -> None:
-    t0 = time.perf_counter()
-    cfg = run_config(dcfg)
-    env, cpg, actor_cfg, source = cfg.env, cfg.cpg, cfg.actor, "config"
-    if cfg.from_run:
-        c = runs.load_controller(cfg.from_run, cfg.controller)
-        env, cpg, actor_cfg, source = c.env, c.cpg, c.actor, c.source
-    out = run_folder()
-    save_config(out, dcfg)
-    actor = FeedbackActor(actor_cfg)
-    result = run_battery(env, cpg, actor, cfg.battery, cfg.criterion)
-    gains = [float(g) for g in actor.gains.detach()]  # exact: a replay must be the same controller
-    head = {"controller": source, "gains": gains, "u0": cpg.u0, **headline(result),
-            "wall_s": round(time.perf_counter() - t0, 1), "run_dir": str(out)}  # fmt: skip
-    write_atomic(out / "robustness.json", dumps({**head, "trials": result}, indent=2))
-    battery_figure(result, out / "robustness.png", title=f"{source}: gains {gains}")
-    finish(out, head, name="headline.json")
-
+from cpgrl.recipes.robustness import main
 
 if __name__ == "__main__":
     main()

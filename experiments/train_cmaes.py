@@ -1,94 +1,10 @@
 """CMA-ES over the eight feedback gains, the derivative-free baseline.
 
-    python experiments/train_cmaes.py seed=3 cmaes.episodes=1000
-    python experiments/train_cmaes.py -m seed=0,1,2,3,4
-
-Writes config.yaml, episodes.csv (one row per candidate episode), checkpoint.pt (the
-CMA-ES state at the end: a run takes about a minute, so there is no resume), summary.json,
-and final/ (walk.py's pictures of the final mean: CMA-ES's result); the last stdout line is
-the summary.
+The recipe is ``cpgrl.recipes.train_cmaes`` (installed as ``cpgrl-cmaes``); this file runs it from a
+source checkout with the same arguments. See that module for its options and run folder.
 """
 
-from __future__ import annotations
-
-import csv
-import sys
-import time
-from pathlib import Path
-
-import hydra
-import torch
-from omegaconf import DictConfig
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from runfolder import (  # noqa: E402
-    Progress,
-    RunError,
-    check_fresh,
-    finish,
-    run_config,
-    run_folder,
-    save_config,
-    to_yaml,
-)
-from walk import run_walk  # noqa: E402
-
-from cpgrl import checkpoint  # noqa: E402
-from cpgrl.baselines.cmaes import run_cmaes  # noqa: E402
-from cpgrl.config import CMAESRunConfig, WalkRunConfig  # noqa: E402
-from cpgrl.cpg.feedback import ActorConfig, FeedbackActor  # noqa: E402
-from cpgrl.evaluate import evaluate_controller  # noqa: E402
-from cpgrl.evaluate import summary as eval_summary  # noqa: E402
-
-COLUMNS = ["episode", "return", "distance_m", "episode_length_s", *[f"a{i}" for i in range(1, 9)],
-           "eval_walks", "eval_distance_m", "eval_speed_mps", "eval_time_s", "wall_s"]  # fmt: skip
-
-
-@hydra.main(version_base="1.3", config_path="../conf", config_name="cmaes")
-def main(dcfg: DictConfig) -> None:
-    try:
-        run(dcfg)
-    except RunError as err:
-        raise SystemExit(f"train_cmaes.py: {err}") from None
-
-
-def run(dcfg: DictConfig) -> None:
-    t0 = time.perf_counter()
-    cfg: CMAESRunConfig = run_config(dcfg)
-    torch.set_num_threads(cfg.torch_threads)
-    out = run_folder()
-    check_fresh(out)
-    save_config(out, dcfg)
-    bar = Progress(total=cfg.cmaes.episodes, desc="episodes")
-
-    def progress(row):
-        bar.set_postfix_str(f"R={row['return']:.2f} d={row['distance_m']:.2f}m")
-        bar.update(1)
-
-    result = run_cmaes(cfg.env, cfg.cpg, cfg.actor, cfg.cmaes, cfg.seed, cfg.criterion, progress)
-    bar.close()
-    # written once at the end: a generation's walk-test columns are filled after its rows
-    with open(out / "episodes.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(result["history"])
-    # the CMA-ES object itself, in the project's checkpoint format (cpgrl.checkpoint.load)
-    checkpoint.save(out / "checkpoint.pt", "cmaes", to_yaml(dcfg), result["state"])
-    learned = out / "final"
-    learned.mkdir(exist_ok=True)
-    final = ActorConfig(gains=result["final_gains"])
-    run_walk(WalkRunConfig(env=cfg.env, cpg=cfg.cpg, actor=final, criterion=cfg.criterion,
-                           video=cfg.video, seed=cfg.seed), learned)  # fmt: skip
-    evaluation = evaluate_controller(cfg.env, cfg.cpg, FeedbackActor(final), cfg.evaluation,
-                                     cfg.criterion)  # fmt: skip
-    summary = {"method": "cmaes", "walked": result["walked"], "episodes_to_walk": result["episodes_to_walk"],
-               "episodes": result["episodes"], "final_gains": result["final_gains"],
-               "result_gains": result["final_gains"], "first_walk_gains": result["first_walk_gains"],
-               "final": eval_summary(evaluation), "result": eval_summary(evaluation), "seed": cfg.seed,
-               "wall_s": round(time.perf_counter() - t0, 1), "run_dir": str(out)}  # fmt: skip
-    finish(out, summary)
-
+from cpgrl.recipes.train_cmaes import main
 
 if __name__ == "__main__":
     main()

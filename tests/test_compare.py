@@ -77,9 +77,9 @@ def test_compare_table_and_figure(tmp_path):
 
 
 def test_success_fraction_counts_the_seeds_that_have_walked():
-    sys.path.insert(0, str(ROOT / "experiments"))
     import numpy as np
-    from compare import success_fraction
+
+    from cpgrl.recipes.compare import success_fraction
 
     runs = [{"episodes_to_walk": 4}, {"episodes_to_walk": 8}, {"episodes_to_walk": None}]
     got = success_fraction(runs, np.array([0.0, 3.0, 4.0, 7.0, 8.0, 100.0]))

@@ -95,3 +95,16 @@ def test_world_options_compose():
                                            "env.reward.preset=locomotion"]))  # fmt: skip
     assert cfg.env.terrain.slope_deg == -4.0 and cfg.env.perturbations[0].value == 40.0
     assert cfg.env.reward.terms == ("reward_forward", "reward_alive", "reward_ctrl")
+
+
+@pytest.mark.parametrize("override,choices", [
+    ("env.backend=nativ", "[bullet, native]"),
+    ("env.reward.preset=gym", "[paper, locomotion]"),
+    ("env.terrain.kind=hills", "[flat, slope, steps, uneven]"),
+    ("algo.name=ppo", "[cpg_actor_critic, cpg_nac]"),
+    ("logger.backend=neptune", "[none, csv, tensorboard, wandb, mlflow]"),
+])  # fmt: skip
+def test_a_choice_outside_its_enum_names_the_choices(override, choices):
+    with pytest.raises(ConfigCompositionException) as err:
+        load("train", [override])
+    assert f"expected one of {choices}" in str(err.value.__cause__)

@@ -115,3 +115,27 @@ def test_bad_config():
         CPGConfig(integrator="midpoint")
     with pytest.raises(ValueError, match="learnable"):
         CPGConfig(learnable=["gamma"])
+
+
+def test_free_oscillation_follows_matsuokas_condition():
+    """Taga's CPG alone oscillates (each pair meets 1 + tau/tau' < |w| < 1 + beta); a
+    W_act that cancels each pair's mutual inhibition (|w| = 0 fails the condition) stops
+    it, as it would break the CPG a learned W_act must keep."""
+    import numpy as np
+
+    from cpgrl.cpg import matsuoka
+    from cpgrl.cpg.network import free_oscillation
+
+    cfg = CPGConfig()
+    w, tau, tau_adapt, beta, _ = (np.asarray(a) for a in cfg.arrays())
+    assert all(matsuoka.pair_oscillates(tau[2 * i], tau_adapt[2 * i], float(beta), w[2 * i, 2 * i + 1])
+               for i in range(6))  # fmt: skip
+    free = free_oscillation(cfg)
+    assert free["oscillates"] and 0.5 < free["period_s"] < 5.0 and free["amplitude"] > 1.0
+    cancel = np.zeros((12, 12))
+    for i in range(6):
+        f, e = 2 * i, 2 * i + 1
+        cancel[f, e], cancel[e, f] = -w[f, e], -w[e, f]
+    assert not matsuoka.pair_oscillates(tau[0], tau_adapt[0], float(beta), 0.0)
+    dead = free_oscillation(cfg, w_act=cancel)
+    assert not dead["oscillates"] and dead["amplitude"] < 1e-3

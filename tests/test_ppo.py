@@ -128,6 +128,14 @@ def test_a_killed_run_resumes_to_the_uninterrupted_one(tmp_path, kind):
     a, b = (json.loads((tmp_path / d / "summary.json").read_text()) for d in ("run", "ref"))
     for key in ("frames", "episodes", "final", "final_gains", "first_walk"):
         assert a[key] == b[key], key
+    # walk.py replays the saved final policy on the run's env: its metrics to the bit
+    replay = subprocess.run([sys.executable, str(ROOT / "experiments" / "walk.py"),
+                             f"from_run={tmp_path / 'ref'}", "controller=final", "video.enabled=false",
+                             f"hydra.run.dir={tmp_path / 'replay'}"], capture_output=True, text=True,
+                            timeout=300, cwd=ROOT)  # fmt: skip
+    assert replay.returncode == 0, replay.stderr[-3000:]
+    assert ((tmp_path / "replay" / "metrics.json").read_text()
+            == (tmp_path / "ref" / "final" / "metrics.json").read_text())  # fmt: skip
     # whole batches of 2 slots: 2 x 40 steps of 5 ms (torque), 2 x 7 of 30 ms (cpg)
     assert a["frames"] == {"torque": 400, "cpg": 406}[kind]
     assert a["method"] == ("cpg_ppo" if kind == "cpg" else "ppo_torque")

@@ -54,3 +54,23 @@ def test_summary_counts_episodes_to_walk(tmp_path):
     s0 = next(line for line in table if line.startswith("| s0 "))
     # 4 episodes to walk, 4 x 0.5 s wall; the result and the final controller; 3 of 4 tests
     assert "| 6 | 4 | 2.0 | yes | 1.00 | +60 / -80 | yes | 1.00 | +40 / -60 | 3/4 |" in s0
+
+
+def test_reproduce_lists_runnable_commands():
+    """Every step's commands name a script that exists, and its Hydra overrides compose
+    (the recipes' --cfg job); an unknown step is refused."""
+    sys.path.insert(0, str(ROOT / "experiments"))
+    import reproduce
+
+    for step in reproduce.STEPS:
+        for cmd in reproduce.commands(step):
+            script = ROOT / cmd[1]
+            assert script.is_file(), cmd
+            if cmd[1].startswith("experiments/") and "-m" in cmd and "summarize" not in cmd[1]:
+                args = [a for a in cmd[2:] if a != "-m"]
+                proc = subprocess.run([sys.executable, str(script), *args, "--cfg", "job"],
+                                      capture_output=True, text=True, cwd=ROOT)  # fmt: skip
+                assert proc.returncode == 0, (cmd, proc.stderr[-1500:])
+    proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "reproduce.py"), "nope"],
+                          capture_output=True, text=True)  # fmt: skip
+    assert proc.returncode != 0 and "unknown steps ['nope']" in proc.stderr

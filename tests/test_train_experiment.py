@@ -231,8 +231,7 @@ def test_progress_off_a_terminal_is_plain_periodic_lines():
     return; the last line reports the end."""
     import io
 
-    sys.path.insert(0, str(ROOT / "experiments"))
-    from runfolder import Progress
+    from cpgrl.recipes.runfolder import Progress
 
     out = io.StringIO()
     bar = Progress(total=3, desc="episodes", every_s=0.0, stream=out)
@@ -283,3 +282,20 @@ def test_an_unknown_logger_is_refused(tmp_path):
     proc = train([*TINY, "logger.backend=neptune", f"hydra.run.dir={tmp_path}"])
     assert proc.returncode != 0 and "logger.backend" in proc.stderr
     assert not (tmp_path / "episodes.csv").exists()
+
+
+def test_the_cluster_path_runs_through_submitit_locally(tmp_path):
+    """The SLURM preset's launcher (submitit), with its local executor: each job pickled,
+    run in its own process and folder, and gathered by summarize.py over the sweep."""
+    pytest.importorskip(
+        "hydra_plugins.hydra_submitit_launcher", reason='pip install -e ".[sweeps]"'
+    )
+    proc = train(["-m", "+sweep=submitit_local", "seed=0,1", *TINY, "algo.episodes=2",
+                  f"hydra.sweep.dir={tmp_path}"], timeout=600)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    seeds = sorted(json.loads(p.read_text())["seed"] for p in tmp_path.glob("*/summary.json"))
+    assert seeds == [0, 1]
+    assert list(tmp_path.glob(".submitit/*")), "submitit wrote no job folders"
+    out = subprocess.run([sys.executable, str(ROOT / "experiments" / "summarize.py"), str(tmp_path)],
+                         capture_output=True, text=True, check=True).stdout  # fmt: skip
+    assert json.loads(out.strip().splitlines()[-1])["runs"] == 2

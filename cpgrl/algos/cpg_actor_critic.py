@@ -33,7 +33,9 @@ from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
 from cpgrl.evaluate import EvalConfig, evaluate_walk
 from cpgrl.gait import WalkCriterion
-from cpgrl.validation import check_choice, check_float, check_int
+from cpgrl.validation import check_choice, check_float, check_int, choice_enum
+
+AlgoName = choice_enum("AlgoName", ("cpg_actor_critic", "cpg_nac"))
 
 log = logging.getLogger(__name__)
 
@@ -98,7 +100,7 @@ class AlgoConfig:
             episodes). It needs more episodes than learned parameters.
     """
 
-    name: str = "cpg_actor_critic"
+    name: AlgoName = AlgoName.cpg_actor_critic
     episodes: int = 3000
     gamma: float = 0.985
     nstep: int = 10

@@ -51,13 +51,14 @@ from cpgrl.envs.biped_env import BipedEnvConfig, TagaBipedEnv
 from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
 from cpgrl.evaluate import EvalConfig, evaluate, walk_test_policy
 from cpgrl.gait import WalkCriterion
-from cpgrl.validation import check_choice, check_float, check_int
+from cpgrl.validation import check_choice, check_float, check_int, choice_enum
 
 log = logging.getLogger(__name__)
 
 BODY_KEYS = ["hip_vel", "theta", "dtheta", "contact", "foot_height"]
 VIRTUAL_KEYS = [*BODY_KEYS, ("cpg", "u"), ("cpg", "v")]
 KINDS = ("torque", "virtual", "cpg")
+PPOEnv = choice_enum("PPOEnv", KINDS)
 
 
 @dataclass
@@ -83,7 +84,7 @@ class PPOConfig:
     checkpoint_every: call the checkpoint callback every this many batches.
     """
 
-    env: str = "torque"
+    env: PPOEnv = PPOEnv.torque
     n_substeps: int | None = None
     num_envs: int = 16
     frames: int = 5_000_000
@@ -427,9 +428,73 @@ def evaluate_policy(state: PPOState, env_cfg: VirtualEnvConfig, cpg_cfg: CPGConf
     return evaluate(frozen_env_factory(cfg.env, config, cpg_cfg, norm), actor, protocol, criterion)
 
 
+def method_name(kind: str) -> str:
+    return "cpg_ppo" if kind == "cpg" else f"ppo_{kind}"
+
+
 def cpg_gains(actor: nn.Module) -> list[float] | None:
     """CPG-PPO's eight gains (the policy's mean), or None for an MLP policy."""
     for m in actor.modules():
         if isinstance(m, CPGPolicyNet):
             return [float(g) for g in m.actor.gains.detach()]
     return None
+
+
+# --------------------------------------------------------------------------- replay
+@dataclass
+class RunPolicy:
+    """A PPO run's saved policy with the env it acts on (see :func:`load_run_policy`)."""
+
+    method: str
+    kind: str
+    config: object  # the base env's config
+    cpg: CPGConfig
+    actor: nn.Module
+    norm: VecNorm  # frozen
+    control_dt: float
+    gains: list[float] | None
+
+
+def load_run_policy(run, which: str = "final") -> RunPolicy:
+    """The ``which`` policy (``"final"`` or ``"first_walk"``) of a finished PPO run folder
+    (``policy.pt``), on the run's own env with its observation statistics frozen."""
+    from pathlib import Path
+
+    from cpgrl import runs
+    from cpgrl.config import PPORunConfig
+
+    if which not in ("final", "first_walk"):
+        raise runs.RunFolderError(f"a PPO run's policies are final and first_walk, not {which!r}")
+    cfg = runs.run_config(run, PPORunConfig)
+    path = Path(run) / "policy.pt"
+    try:
+        saved = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as err:  # noqa: BLE001  (a missing, truncated or foreign file)
+        raise runs.RunFolderError(f"{path} cannot be read ({type(err).__name__}: {err})") from None
+    if not isinstance(saved, dict) or saved.get("format") != "cpgrl-ppo-policy":
+        raise runs.RunFolderError(f"{path} is not a cpgrl PPO policy file")
+    if which == "first_walk" and saved["first_walk"] is None:
+        raise runs.RunFolderError(f"{run} never passed the walk test: it has no first_walk policy")
+    weights, stats = ((saved["final"], saved["norm"]) if which == "final"
+                      else (saved["first_walk"]["actor"], saved["first_walk"]["norm"]))  # fmt: skip
+    config = env_config(cfg.ppo.env, cfg.env, cfg.ppo)
+    norm = VecNorm(in_keys=["observation"], decay=0.99999, eps=1e-2)
+    env = make_env(cfg.ppo.env, config, cfg.cpg, 1, norm=norm)
+    actor, _ = build_modules(env, cfg.ppo, cfg.actor)
+    actor.load_state_dict(weights)
+    norm.load_state_dict(stats)
+    return RunPolicy(method=method_name(cfg.ppo.env), kind=cfg.ppo.env, config=config,
+                     cpg=cfg.cpg, actor=actor, norm=norm.frozen_copy(), control_dt=config.control_dt,
+                     gains=cpg_gains(actor))  # fmt: skip
+
+
+def policy_rollout(p: RunPolicy, frame_size=(320, 240)):
+    """``rollout(duration_s, frame_every_s) -> trajectory`` of a saved policy."""
+    from cpgrl.evaluate import rollout_recorded
+
+    def rollout(duration_s, every):
+        cfg = dataclasses.replace(p.config, episode_s=duration_s, init_noise=0.0)
+        env = make_env(p.kind, cfg, p.cpg, 1, norm=p.norm.frozen_copy())
+        return rollout_recorded(env, p.actor, every, frame_size)
+
+    return rollout

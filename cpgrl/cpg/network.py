@@ -159,3 +159,45 @@ class MatsuokaCPG(nn.Module):
             us.append(u)
             vs.append(v)
         return torch.stack(us), torch.stack(vs)
+
+
+def free_oscillation(config: CPGConfig | None = None, w_act=None, seconds: float = 20.0,
+                     dt: float = 1e-3) -> dict:  # fmt: skip
+    """Whether the CPG alone (no body, no sensory feedback) still oscillates with a
+    learned ``W_act`` added to its own weights (``u = W_act y`` is the actor's
+    CPG-internal part, so it acts as ``W + W_act``): the check that learning W_act kept
+    the structure a CPG needs. Integrates from a small asymmetric state (numpy, Euler at
+    ``dt``) and
+    measures the second half: per neuron pair (extensor minus flexor output) the
+    peak-to-peak amplitude and the period from the mean interval between upward
+    crossings of its mean.
+
+    Returns:
+        ``{"oscillates": all six pairs swing by more than 0.1 with a period,
+        "period_s": the hip pair's period (None if it does not swing),
+        "amplitude": the smallest pair's peak-to-peak}``.
+    """
+    config = config or CPGConfig()
+    w, tau, tau_adapt, beta, u0 = (np.asarray(a, dtype=float) for a in config.arrays())
+    if w_act is not None:
+        w = w + np.asarray(w_act, dtype=float)
+    # a small asymmetric start (right flexors and left extensors ahead): from exactly
+    # u = v = 0 a symmetric network sits on its symmetric fixed point
+    u = 0.1 * np.array([1.0, 0.0, 0.0, 1.0] * 3)
+    v = np.zeros(matsuoka.N_NEURONS)
+    n = int(round(seconds / dt))
+    ys = np.empty((n, matsuoka.N_NEURONS))
+    drive = np.zeros(matsuoka.N_NEURONS)
+    for k in range(n):
+        u, v = matsuoka.euler_step(u, v, drive, dt, w, tau, tau_adapt, beta, u0)
+        ys[k] = np.maximum(u, 0.0)
+    late = ys[n // 2 :]
+    pairs = late[:, 1::2] - late[:, 0::2]  # (T, 6): extensor minus flexor
+    amp = pairs.max(0) - pairs.min(0)
+    periods = []
+    for j in range(6):
+        x = pairs[:, j] - pairs[:, j].mean()
+        up = np.nonzero((x[:-1] < 0) & (x[1:] >= 0))[0]
+        periods.append(float(np.diff(up).mean() * dt) if len(up) >= 2 and amp[j] > 0.1 else None)
+    return {"oscillates": bool(all(p is not None for p in periods)), "period_s": periods[0],
+            "amplitude": float(amp.min())}  # fmt: skip

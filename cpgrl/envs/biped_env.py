@@ -66,9 +66,12 @@ from cpgrl.envs import body, kernels, perturbations, rewards
 from cpgrl.envs.perturbations import Perturbation
 from cpgrl.envs.physics import BACKENDS, PhysicsConfig, make_physics
 from cpgrl.envs.terrain import Terrain, TerrainConfig
-from cpgrl.validation import check_choice, check_float, check_int
+from cpgrl.validation import check_choice, check_float, check_int, choice_enum
 
 log = logging.getLogger(__name__)
+
+
+Backend = choice_enum("Backend", BACKENDS)
 
 
 @dataclass
@@ -93,7 +96,7 @@ class BipedEnvConfig:
     """
 
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
-    backend: str = "bullet"
+    backend: Backend = Backend.bullet
     terrain: TerrainConfig = field(default_factory=TerrainConfig)
     perturbations: list[Perturbation] = field(default_factory=list)
     reward: rewards.RewardConfig = field(default_factory=rewards.RewardConfig)

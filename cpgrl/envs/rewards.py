@@ -22,12 +22,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cpgrl.validation import check_choice, check_float
+from cpgrl.validation import check_choice, check_float, choice_enum
 
 PRESETS = {
     "paper": ("reward_height", "reward_speed"),
     "locomotion": ("reward_forward", "reward_alive", "reward_ctrl"),
 }
+
+RewardPreset = choice_enum("RewardPreset", PRESETS)
 
 
 @dataclass
@@ -41,7 +43,7 @@ class RewardConfig:
             and 1e-3, Walker2d-v5's defaults).
     """
 
-    preset: str = "paper"
+    preset: RewardPreset = RewardPreset.paper
     height_weight: float = 0.5
     speed_weight: float = 0.02
     forward_weight: float = 1.0

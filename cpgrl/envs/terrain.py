@@ -17,9 +17,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from cpgrl.validation import check_choice, check_float, check_int
+from cpgrl.validation import check_choice, check_float, check_int, choice_enum
 
 KINDS = ("flat", "slope", "steps", "uneven")
+TerrainKind = choice_enum("TerrainKind", KINDS)
 
 
 @dataclass
@@ -38,7 +39,7 @@ class TerrainConfig:
         length_m: how far the slope or the uneven ground goes on (then it stays level).
     """
 
-    kind: str = "flat"
+    kind: TerrainKind = TerrainKind.flat
     slope_deg: float = 0.0
     steps: list[list[float]] = field(default_factory=list)
     amplitude_m: float = 0.02

@@ -83,12 +83,20 @@ def time_series(traj: dict, path: str | Path, until_s: float | None = 5.0) -> Pa
     ax.plot(t, traj["hip_pos"][keep, 1], color="k")
     ax.set_ylabel("hip height (m)")
     ax = axes[4]
-    y = traj["cpg_y"][keep]
     names = ("hip r", "hip l", "knee r", "knee l", "ankle r", "ankle l")
-    for k, name in enumerate(names):
-        ax.plot(t, y[:, 2 * k + 1] - y[:, 2 * k] + 4 * (5 - k), lw=0.8)
-        ax.text(t[0], 4 * (5 - k) + 1.2, name, fontsize=7)
-    ax.set_ylabel("CPG y_ext - y_flex (offset)")
+    if "cpg_y" in traj:
+        y = traj["cpg_y"][keep]
+        for k, name in enumerate(names):
+            ax.plot(t, y[:, 2 * k + 1] - y[:, 2 * k] + 4 * (5 - k), lw=0.8)
+            ax.text(t[0], 4 * (5 - k) + 1.2, name, fontsize=7)
+        ax.set_ylabel("CPG y_ext - y_flex (offset)")
+    else:  # a torque policy: its six torques, each over its own limit's scale
+        a = traj["action"][keep[1:]] if len(traj["action"]) == len(t) - 1 else traj["action"]
+        scale = np.abs(a).max(0) + 1e-9
+        for k, name in enumerate(names):
+            ax.plot(t[1 : len(a) + 1], a[:, k] / scale[k] + 2.5 * (5 - k), lw=0.8)
+            ax.text(t[0], 2.5 * (5 - k) + 1.1, f"{name} (max {scale[k]:.0f} N m)", fontsize=7)
+        ax.set_ylabel("torque / its max (offset)")
     ax.set_xlabel("time (s)")
     fig.tight_layout()
     fig.savefig(path, dpi=90)

@@ -1,0 +1,1 @@
+"""Baselines on the same robot: CMA-ES over the feedback gains."""

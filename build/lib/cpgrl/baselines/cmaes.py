@@ -1,0 +1,142 @@
+"""CMA-ES over the eight feedback gains: the derivative-free yardstick.
+
+One candidate = one noise-free episode of the virtual system from the reference initial
+condition (the same reward and episode limit as the CPG-actor-critic); the fitness is
+the episode's return. A generation's candidates run side by side in one batched env
+(:class:`~cpgrl.cpg.feedback.FeedbackPopulation`: each row acts exactly as that
+candidate alone, so the search is the same as one episode at a time). The walk test (:mod:`cpgrl.gait`) runs on the distribution mean
+after every generation, so "episodes to walk" counts the training episodes spent before
+the mean first passes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from cpgrl.cpg.feedback import (
+    ActorConfig,
+    FeedbackActor,
+    FeedbackPopulation,
+    initial_gains,
+    make_actor_module,
+)
+from cpgrl.cpg.network import CPGConfig
+from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
+from cpgrl.evaluate import evaluate_walk
+from cpgrl.gait import WalkCriterion
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class CMAESConfig:
+    """Args:
+    episodes: the budget of training episodes (candidates evaluated).
+    sigma0: initial step size (gain units, this model's scale).
+    popsize: candidates per generation (``None``: CMA-ES's default, 10 for 8 dims).
+    bound: box on the gains, as for the actor.
+    stop_on_walk: stop at the first passed walk test.
+    """
+
+    episodes: int = 1000
+    sigma0: float = 1.0
+    popsize: int | None = None
+    bound: float = 10.0
+    stop_on_walk: bool = True
+
+
+def population_returns(env: VirtualBipedEnv, gains: np.ndarray) -> list[dict]:
+    """One noise-free episode of each row of ``gains`` ``(P, 8)``, side by side on ``env``
+    (a batch of ``P`` sub-envs; one compiled call per interval with the native backend):
+    return, distance and length of each (each cut at its own end)."""
+    policy = make_actor_module(FeedbackPopulation(torch.as_tensor(gains)))
+    with torch.no_grad():
+        td = env.fast_rollout(policy, env.config.max_steps, until="all")
+    if not env.batch_size:
+        td = td[None]
+    out = []
+    for i in range(len(gains)):
+        done = td["next", "done"][i, :, 0]
+        end = int(torch.nonzero(done)[0]) + 1 if done.any() else td.shape[1]
+        ep = td[i, :end]
+        out.append({"return": float(ep["next", "reward"].double().sum()),  # (any layout: the same)
+                    "distance_m": float(ep["next", "hip_pos"][-1, 0] - ep["hip_pos"][0, 0]),
+                    "episode_length_s": float(ep["next", "time"][-1])})  # fmt: skip
+    return out
+
+
+def run_cmaes(
+    env_cfg: VirtualEnvConfig,
+    cpg_cfg: CPGConfig,
+    actor_cfg: ActorConfig,
+    cfg: CMAESConfig,
+    seed: int,
+    criterion: WalkCriterion | None = None,
+    progress: Callable[[dict], None] | None = None,
+) -> dict:
+    """Minimise -return over the gains from ``actor_cfg``'s initial gains; each
+    generation's candidates are one batched rollout.
+
+    Returns:
+        ``{"walked", "episodes_to_walk", "episodes", "final_gains", "history"}`` with one
+        history row per episode (candidate).
+    """
+    import cma
+
+    criterion = criterion or WalkCriterion()
+    actor = FeedbackActor(actor_cfg)
+    x0 = initial_gains(actor_cfg).double().numpy()
+    opts = {"seed": seed + 1, "bounds": [-cfg.bound, cfg.bound], "verbose": -9}
+    if cfg.popsize:
+        opts["popsize"] = cfg.popsize
+    es = cma.CMAEvolutionStrategy(x0, cfg.sigma0, opts)
+    env = VirtualBipedEnv(dataclasses.replace(env_cfg, init_noise=0.0), cpg_cfg,
+                          batch_size=(es.popsize,), seed=seed)  # fmt: skip
+    history, first_walk, first_walk_gains, n = [], None, None, 0
+    while n < cfg.episodes and not (cfg.stop_on_walk and first_walk is not None):
+        cands = es.ask()
+        t0 = time.perf_counter()
+        results = population_returns(env, np.asarray(cands))
+        wall = (time.perf_counter() - t0) / len(cands)
+        fits = []
+        for x, info in zip(cands, results):
+            if n >= cfg.episodes:
+                break
+            fits.append(-info["return"])
+            row = {"episode": n, **info, "wall_s": wall,
+                   **{f"a{i + 1}": float(g) for i, g in enumerate(x)}}  # fmt: skip
+            history.append(row)
+            n += 1
+            if progress is not None:
+                progress(row)
+        if len(fits) < len(cands):
+            break
+        t0 = time.perf_counter()
+        es.tell(cands, fits)
+        with torch.no_grad():  # the mean, in the same box as the candidates and the actor
+            actor.gains.copy_(
+                torch.as_tensor(np.clip(es.mean, -cfg.bound, cfg.bound), dtype=torch.float32)
+            )
+        ev = evaluate_walk(env_cfg, cpg_cfg, actor, criterion)
+        history[-1]["wall_s"] += time.perf_counter() - t0
+        history[-1].update(eval_walks=ev["walks"], eval_distance_m=ev["distance_m"],
+                           eval_speed_mps=ev["mean_speed_mps"], eval_time_s=ev["time_survived_s"])  # fmt: skip
+        if ev["walks"] and first_walk is None:
+            first_walk = n
+            first_walk_gains = [float(g) for g in actor.gains.detach()]
+    return {
+        "walked": first_walk is not None,
+        "episodes_to_walk": first_walk,
+        "episodes": n,
+        "first_walk_gains": first_walk_gains,
+        "final_gains": [float(g) for g in np.clip(es.mean, -cfg.bound, cfg.bound)],
+        "history": history,
+        "state": {"es": es, "episodes": n, "first_walk": first_walk},  # picklable, for a checkpoint
+    }

@@ -1,0 +1,435 @@
+"""PPO from TorchRL on the same robot: the end-to-end baselines and CPG-PPO.
+
+Three policies, the same robot, episode limit, walk criterion and evaluation protocol as
+the CPG-actor-critic (``ppo.env``):
+
+- ``"torque"``: an MLP policy on the body env's six joint torques, at the body env's own
+  control interval (``ppo.n_substeps``, 5 ms by default);
+- ``"virtual"``: an MLP policy over the virtual system's u (the action the CPG-actor-critic
+  learns), in place of the linear feedback actor;
+- ``"cpg"`` (CPG-PPO): the CPG feedback actor itself (its eight gains) as the policy's
+  mean, a learned log-std on the six flexor inputs with the extensors mirrored (the
+  CPG-actor-critic's exploration), an MLP value over the body and CPG state. The same
+  policy class and exploration as the CPG-actor-critic, another learning rule.
+
+Built as TorchRL's own PPO recipe for MuJoCo locomotion builds it: ``ProbabilisticActor``
+(``TanhNormal`` with a state-independent scale for the MLP policies), ``ValueOperator``,
+``ClipPPOLoss`` (l2 critic loss, coefficient 0.25, normalised advantages), ``GAE``, a
+``Collector`` over an in-process batched env (``ppo.num_envs`` sub-envs; the native
+backend steps them in one compiled call), running observation normalisation
+(``VecNorm``), 10 epochs of minibatches, the learning rate annealed linearly to zero.
+
+Every batch is one episode slot per sub-env: the collector resets all sub-envs at the
+start of a batch and collects ``num_envs x max_steps`` frames (a sub-env that falls
+restarts within the slot). So a batch boundary holds no env state, and a checkpoint
+there (models, optimiser, normaliser, random states, counters) resumes exactly.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+from tensordict.nn import AddStateIndependentNormalScale, TensorDictModule
+from torch import distributions as D
+from torch import nn
+from torchrl.collectors import Collector
+from torchrl.envs import CatTensors, Compose, TransformedEnv, VecNorm
+from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+
+from cpgrl.cpg.feedback import ActorConfig, FeedbackActor
+from cpgrl.cpg.network import CPGConfig
+from cpgrl.envs.biped_env import BipedEnvConfig, TagaBipedEnv
+from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
+from cpgrl.evaluate import EvalConfig, evaluate, walk_test_policy
+from cpgrl.gait import WalkCriterion
+from cpgrl.validation import check_choice, check_float, check_int
+
+log = logging.getLogger(__name__)
+
+BODY_KEYS = ["hip_vel", "theta", "dtheta", "contact", "foot_height"]
+VIRTUAL_KEYS = [*BODY_KEYS, ("cpg", "u"), ("cpg", "v")]
+KINDS = ("torque", "virtual", "cpg")
+
+
+@dataclass
+class PPOConfig:
+    """Args:
+    env: ``"torque"``, ``"virtual"`` or ``"cpg"`` (see the module docstring).
+    n_substeps: physics steps (1 ms) per PPO step; None: 5 for ``torque`` (the body env's
+        own 5 ms), the virtual env's 30 for ``virtual`` and ``cpg``.
+    num_envs: sub-envs side by side in the collector's batched env.
+    frames: the budget in frames (PPO steps, summed over sub-envs).
+    episodes: an episode budget as well (whichever is reached first; None: frames only).
+    epochs, minibatch_size: passes over each batch, and the minibatch.
+    lr, anneal_lr: Adam's step, annealed linearly to zero over the frame budget.
+    gamma, lmbda: discount per PPO step and GAE's lambda.
+    clip_epsilon, entropy_coef, critic_coef, max_grad_norm: the PPO loss.
+    hidden: units of each of the two hidden layers (tanh) of the MLPs.
+    init_sigma: the policy's initial standard deviation, as a fraction of the action's
+        half-range for the MLP policies and in u units for ``cpg`` (the CPG-actor-critic's
+        0.5).
+    eval_every_frames: the walk test on the deterministic policy after the batch that
+        crosses each multiple of this many frames.
+    stop_on_walk: stop at the first passed walk test.
+    checkpoint_every: call the checkpoint callback every this many batches.
+    """
+
+    env: str = "torque"
+    n_substeps: int | None = None
+    num_envs: int = 16
+    frames: int = 5_000_000
+    episodes: int | None = None
+    epochs: int = 10
+    minibatch_size: int = 1024
+    lr: float = 3e-4
+    anneal_lr: bool = True
+    gamma: float = 0.99
+    lmbda: float = 0.95
+    clip_epsilon: float = 0.2
+    entropy_coef: float = 0.0
+    critic_coef: float = 0.25
+    max_grad_norm: float = 0.5
+    hidden: int = 64
+    init_sigma: float = 0.5
+    eval_every_frames: int = 250_000
+    stop_on_walk: bool = False
+    checkpoint_every: int = 5
+
+    def __post_init__(self):
+        check_choice("ppo.env", self.env, KINDS)
+        if self.n_substeps is not None:
+            check_int("ppo.n_substeps", self.n_substeps, 1)
+        check_int("ppo.num_envs", self.num_envs, 1)
+        check_int("ppo.frames", self.frames, 1)
+        if self.episodes is not None:
+            check_int("ppo.episodes", self.episodes, 1)
+        check_int("ppo.epochs", self.epochs, 1)
+        check_int("ppo.minibatch_size", self.minibatch_size, 1)
+        check_float("ppo.lr", self.lr, 0.0, lo_open=True)
+        check_float("ppo.gamma", self.gamma, 0.0, 1.0, lo_open=True)
+        check_float("ppo.lmbda", self.lmbda, 0.0, 1.0)
+        check_float("ppo.clip_epsilon", self.clip_epsilon, 0.0, lo_open=True)
+        check_float("ppo.entropy_coef", self.entropy_coef, 0.0)
+        check_float("ppo.critic_coef", self.critic_coef, 0.0)
+        check_float("ppo.max_grad_norm", self.max_grad_norm, 0.0, lo_open=True)
+        check_int("ppo.hidden", self.hidden, 1)
+        check_float("ppo.init_sigma", self.init_sigma, 0.0, lo_open=True)
+        check_int("ppo.eval_every_frames", self.eval_every_frames, 1)
+        check_int("ppo.checkpoint_every", self.checkpoint_every, 1)
+
+
+# --------------------------------------------------------------------------- the envs
+def env_config(kind: str, env_cfg: VirtualEnvConfig, cfg: PPOConfig):
+    """The config of ``kind``'s base env: the body env's (``torque``, with its control
+    interval) or the virtual env's, from the run's ``env`` settings."""
+    if kind == "torque":
+        fields = {f.name: getattr(env_cfg, f.name) for f in dataclasses.fields(BipedEnvConfig)}
+        fields["n_substeps"] = cfg.n_substeps or 5
+        return BipedEnvConfig(**fields)
+    return (
+        env_cfg
+        if cfg.n_substeps is None
+        else dataclasses.replace(env_cfg, n_substeps=cfg.n_substeps)
+    )
+
+
+def base_env(kind: str, config, cpg_cfg: CPGConfig, n: int, seed=None):
+    batch = (n,) if n > 1 else ()
+    if kind == "torque":
+        return TagaBipedEnv(config, batch_size=batch, seed=seed)
+    return VirtualBipedEnv(config, cpg_cfg, batch_size=batch, seed=seed)
+
+
+def observation_keys(kind: str) -> list:
+    return BODY_KEYS if kind == "torque" else VIRTUAL_KEYS
+
+
+def make_env(kind: str, config, cpg_cfg: CPGConfig, n: int = 1, seed=None,
+             norm: VecNorm | None = None) -> TransformedEnv:  # fmt: skip
+    """``kind``'s base env (``n`` sub-envs) with an ``"observation"`` vector, normalised
+    by ``norm`` where given (a running ``VecNorm`` for training, a frozen copy for tests)."""
+    t = [CatTensors(in_keys=observation_keys(kind), out_key="observation", del_keys=False)]
+    return TransformedEnv(
+        base_env(kind, config, cpg_cfg, n, seed), Compose(*t, *([norm] if norm else []))
+    )
+
+
+# --------------------------------------------------------------------------- CPG-PPO
+class MirroredNormal(D.Distribution):
+    """``u = loc + kron(eps, (1, -1))``, ``eps ~ N(0, diag(scale^2))`` over the six flexor
+    inputs: the CPG-actor-critic's exploration as a distribution over the 12 u's (the
+    density is that of the six flexor entries; the extensors follow)."""
+
+    arg_constraints: dict = {}
+    has_rsample = True
+
+    def __init__(self, loc: torch.Tensor, scale: torch.Tensor):
+        self.loc, self.scale = loc, scale
+        self._flexor = D.Normal(loc[..., 0::2], scale)
+        super().__init__(
+            batch_shape=loc.shape[:-1], event_shape=loc.shape[-1:], validate_args=False
+        )
+
+    def _mirror(self, eps: torch.Tensor) -> torch.Tensor:
+        return torch.stack([eps, -eps], -1).reshape(*eps.shape[:-1], 12)
+
+    def rsample(self, sample_shape=()) -> torch.Tensor:
+        flex = self._flexor.rsample(torch.Size(sample_shape))
+        return self.loc.expand(*flex.shape[:-1], 12) + self._mirror(flex - self.loc[..., 0::2])
+
+    def sample(self, sample_shape=()) -> torch.Tensor:
+        with torch.no_grad():
+            return self.rsample(sample_shape)
+
+    def log_prob(self, value: torch.Tensor) -> torch.Tensor:
+        return self._flexor.log_prob(value[..., 0::2]).sum(-1)
+
+    def entropy(self) -> torch.Tensor:
+        return self._flexor.entropy().sum(-1)
+
+    @property
+    def mean(self) -> torch.Tensor:
+        return self.loc
+
+    @property
+    def mode(self) -> torch.Tensor:
+        return self.loc
+
+    @property
+    def deterministic_sample(self) -> torch.Tensor:
+        return self.loc
+
+
+class CPGPolicyNet(nn.Module):
+    """``(sensors, y) -> (loc, scale)``: the feedback actor's u as the mean, a learned
+    state-independent scale on the six flexor inputs."""
+
+    def __init__(self, actor: FeedbackActor, init_sigma: float):
+        super().__init__()
+        self.actor = actor
+        self.log_scale = nn.Parameter(torch.full((6,), math.log(init_sigma)))
+
+    def forward(self, sensors: torch.Tensor, y: torch.Tensor):
+        loc = self.actor(sensors, y)
+        return loc, self.log_scale.exp().expand(*loc.shape[:-1], 6)
+
+
+# --------------------------------------------------------------------------- modules
+def build_modules(env: TransformedEnv, cfg: PPOConfig, actor_cfg: ActorConfig | None = None):
+    """The policy and the value network of ``cfg.env`` (lazy shapes initialised)."""
+    spec = env.action_spec_unbatched
+    n_act = spec.shape[-1]
+    if cfg.env == "cpg":
+        net = CPGPolicyNet(FeedbackActor(actor_cfg or ActorConfig()), cfg.init_sigma)
+        module = TensorDictModule(net, in_keys=["sensors", ("cpg", "y")], out_keys=["loc", "scale"])
+        actor = ProbabilisticActor(module, spec=env.full_action_spec_unbatched, in_keys=["loc", "scale"],
+                                   distribution_class=MirroredNormal, return_log_prob=True)  # fmt: skip
+    else:
+        net = nn.Sequential(
+            MLP(out_features=n_act, depth=2, num_cells=cfg.hidden, activation_class=nn.Tanh),
+            AddStateIndependentNormalScale(
+                n_act, scale_lb=1e-4, init_value=math.log(cfg.init_sigma)
+            ),  # fmt: skip
+        )
+        module = TensorDictModule(net, in_keys=["observation"], out_keys=["loc", "scale"])
+        actor = ProbabilisticActor(
+            module, spec=env.full_action_spec_unbatched, in_keys=["loc", "scale"],
+            distribution_class=TanhNormal, return_log_prob=True,
+            distribution_kwargs={"low": spec.space.low, "high": spec.space.high},
+        )  # fmt: skip
+    value = ValueOperator(MLP(out_features=1, depth=2, num_cells=cfg.hidden, activation_class=nn.Tanh),
+                          in_keys=["observation"])  # fmt: skip
+    with torch.no_grad():  # lazy shapes
+        td = env.fake_tensordict()
+        actor(td)
+        value(td)
+    return actor, value
+
+
+def frozen_env_factory(kind: str, config, cpg_cfg: CPGConfig, norm: VecNorm | None):
+    """``make_env`` of :func:`cpgrl.evaluate.evaluate` for a PPO policy: batched,
+    noise-free, the observation normalised by a frozen copy of the training statistics."""
+
+    def factory(per_env, duration_s):
+        cfg = dataclasses.replace(config, episode_s=duration_s, init_noise=0.0)
+        env = make_env(
+            kind, cfg, cpg_cfg, len(per_env), norm=None if norm is None else norm.frozen_copy()
+        )
+        env.base_env.set_perturbations([[*cfg.perturbations, *ps] for ps in per_env])
+        return env
+
+    return factory
+
+
+# --------------------------------------------------------------------------- training
+@dataclass
+class PPOState:
+    """Everything a PPO run needs to continue exactly at a batch boundary."""
+
+    actor: nn.Module
+    value: nn.Module
+    optim: torch.optim.Optimizer
+    norm: VecNorm
+    env: TransformedEnv
+    collector: Collector
+    batches: int = 0
+    frames: int = 0
+    episodes: int = 0
+    wall_s: float = 0.0
+    history: list = dataclasses.field(default_factory=list)
+    first_walk: dict | None = None  # {"episodes", "frames", "wall_s", "batch", "actor"}
+
+    def state_dict(self) -> dict:
+        return {
+            "actor": self.actor.state_dict(), "value": self.value.state_dict(),
+            "optim": self.optim.state_dict(), "norm": self.norm.state_dict(),
+            "torch_rng": torch.get_rng_state(),
+            "env_rng": self.env.base_env._rng.bit_generator.state,
+            "batches": self.batches, "frames": self.frames, "episodes": self.episodes,
+            "wall_s": self.wall_s, "history": list(self.history), "first_walk": self.first_walk,
+        }  # fmt: skip
+
+    def load_state_dict(self, sd: dict) -> None:
+        self.actor.load_state_dict(sd["actor"])
+        self.value.load_state_dict(sd["value"])
+        self.optim.load_state_dict(sd["optim"])
+        self.norm.load_state_dict(sd["norm"])
+        torch.set_rng_state(sd["torch_rng"])
+        self.env.base_env._rng.bit_generator.state = sd["env_rng"]
+        for k in ("batches", "frames", "episodes", "wall_s", "first_walk"):
+            setattr(self, k, sd[k])
+        self.history = list(sd["history"])
+
+
+def build(env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, cfg: PPOConfig, seed: int,
+          actor_cfg: ActorConfig | None = None) -> PPOState:  # fmt: skip
+    """A fresh PPO state (seeded: the same seed gives the same run)."""
+    torch.manual_seed(seed)
+    config = env_config(cfg.env, env_cfg, cfg)
+    norm = VecNorm(in_keys=["observation"], decay=0.99999, eps=1e-2)
+    env = make_env(cfg.env, config, cpg_cfg, cfg.num_envs, seed=seed, norm=norm)
+    actor, value = build_modules(env, cfg, actor_cfg)
+    params = list(actor.parameters()) + list(value.parameters())
+    optim = torch.optim.Adam(params, lr=cfg.lr, eps=1e-5)
+    # built here, before a resumed run loads its state: the collector's set-up resets the
+    # env (drawing randomness and feeding the normaliser), which the checkpoint then undoes
+    collector = Collector(env, actor, frames_per_batch=cfg.num_envs * env.base_env.config.max_steps,
+                          total_frames=-1, reset_at_each_iter=True)  # fmt: skip
+    return PPOState(actor, value, optim, norm, env, collector)
+
+
+def frames_per_batch(state: PPOState, cfg: PPOConfig) -> int:
+    """One episode slot per sub-env: ``num_envs x`` the env's steps per episode."""
+    return cfg.num_envs * state.env.base_env.config.max_steps
+
+
+def run_ppo(state: PPOState, env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, cfg: PPOConfig,
+            criterion: WalkCriterion | None = None,
+            progress: Callable[[dict], None] | None = None,
+            checkpoint: Callable[[PPOState], None] | None = None) -> dict:  # fmt: skip
+    """Train from ``state`` (fresh from :func:`build`, or resumed) to the budget; one
+    history row per batch (frames, episodes, wall seconds from the start, rollouts and
+    walk tests included). Returns ``{"walked", "episodes_to_walk", "frames_to_walk",
+    "wall_s_to_walk", "episodes", "frames", "history"}``."""
+    criterion = criterion or WalkCriterion()
+    config = env_config(cfg.env, env_cfg, cfg)
+    fpb = frames_per_batch(state, cfg)
+    n_batches = max(1, math.ceil(cfg.frames / fpb))
+    updates_per_batch = cfg.epochs * math.ceil(fpb / cfg.minibatch_size)
+    loss = ClipPPOLoss(state.actor, state.value, clip_epsilon=cfg.clip_epsilon,
+                       entropy_bonus=cfg.entropy_coef > 0, entropy_coeff=cfg.entropy_coef,
+                       critic_coeff=cfg.critic_coef, loss_critic_type="l2", normalize_advantage=True)  # fmt: skip
+    gae = GAE(gamma=cfg.gamma, lmbda=cfg.lmbda, value_network=state.value, average_gae=False)
+    t_start = time.perf_counter() - state.wall_s
+    n_updates = state.batches * updates_per_batch
+    params = [p for g in state.optim.param_groups for p in g["params"]]
+    for batch in state.collector:
+        done = batch["next", "done"].squeeze(-1)
+        state.episodes += int(done.sum())
+        lengths = batch["next", "time"].squeeze(-1)[done]
+        returns = batch["next", "reward"].squeeze(-1).sum(-1)  # per sub-env slot
+        with torch.no_grad():
+            gae(batch)
+        keys = {*loss.in_keys, "advantage", "value_target"}  # what the loss reads, contiguous
+        flat = batch.select(*keys, strict=False).reshape(-1).contiguous()
+        for _ in range(cfg.epochs):
+            for idx in torch.randperm(len(flat)).split(cfg.minibatch_size):
+                if cfg.anneal_lr:
+                    for g in state.optim.param_groups:
+                        g["lr"] = cfg.lr * max(
+                            0.0, 1.0 - n_updates / (n_batches * updates_per_batch)
+                        )
+                terms = loss(flat[idx])
+                total = terms["loss_objective"] + terms["loss_critic"]
+                if cfg.entropy_coef > 0:
+                    total = total + terms["loss_entropy"]
+                state.optim.zero_grad()
+                total.backward()
+                nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
+                state.optim.step()
+                n_updates += 1
+        before = state.frames
+        state.frames += fpb
+        state.batches += 1
+        row = {"batch": state.batches - 1, "episodes": state.episodes, "frames": state.frames,
+               "mean_episode_length_s": float(lengths.mean()) if len(lengths) else float("nan"),
+               "mean_episode_return": float(returns.mean()),
+               "reward_per_step": float(batch["next", "reward"].mean())}  # fmt: skip
+        if state.frames // cfg.eval_every_frames > before // cfg.eval_every_frames:
+            test_env = frozen_env_factory(cfg.env, config, cpg_cfg, state.norm)(
+                [[]], criterion.duration_s
+            )
+            ev = walk_test_policy(test_env, state.actor, criterion)
+            row.update(eval_walks=ev["walks"], eval_distance_m=ev["distance_m"],
+                       eval_time_s=ev["time_survived_s"])  # fmt: skip
+            if ev["walks"] and state.first_walk is None:
+                state.first_walk = {"episodes": state.episodes, "frames": state.frames,
+                                    "wall_s": time.perf_counter() - t_start, "batch": row["batch"],
+                                    "actor": {k: v.clone() for k, v in state.actor.state_dict().items()},
+                                    "norm": state.norm.state_dict()}  # fmt: skip
+        state.wall_s = time.perf_counter() - t_start
+        row["wall_s"] = state.wall_s
+        state.history.append(row)
+        if progress is not None:
+            progress(row)
+        stop = (state.frames >= cfg.frames or (cfg.episodes is not None and state.episodes >= cfg.episodes)
+                or (cfg.stop_on_walk and state.first_walk is not None))  # fmt: skip
+        if checkpoint is not None and (state.batches % cfg.checkpoint_every == 0 or stop):
+            checkpoint(state)
+        if stop:
+            break
+    fw = state.first_walk
+    return {"walked": fw is not None, "episodes_to_walk": fw and fw["episodes"],
+            "frames_to_walk": fw and fw["frames"], "wall_s_to_walk": fw and round(fw["wall_s"], 1),
+            "episodes": state.episodes, "frames": state.frames, "history": state.history}  # fmt: skip
+
+
+def evaluate_policy(state: PPOState, env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, cfg: PPOConfig,
+                    protocol: EvalConfig | None = None, criterion: WalkCriterion | None = None,
+                    snapshot: dict | None = None) -> dict:  # fmt: skip
+    """The evaluation protocol on the current policy (or on a ``snapshot`` of it: the
+    first walk's ``{"actor", "norm"}``)."""
+    config = env_config(cfg.env, env_cfg, cfg)
+    actor, norm = state.actor, state.norm
+    if snapshot is not None:
+        actor, norm = copy.deepcopy(state.actor), state.norm.frozen_copy()
+        actor.load_state_dict(snapshot["actor"])
+        norm.load_state_dict(snapshot["norm"])
+    return evaluate(frozen_env_factory(cfg.env, config, cpg_cfg, norm), actor, protocol, criterion)
+
+
+def cpg_gains(actor: nn.Module) -> list[float] | None:
+    """CPG-PPO's eight gains (the policy's mean), or None for an MLP policy."""
+    for m in actor.modules():
+        if isinstance(m, CPGPolicyNet):
+            return [float(g) for g in m.actor.gains.detach()]
+    return None

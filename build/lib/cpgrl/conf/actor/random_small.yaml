@@ -1,0 +1,3 @@
+# Initial feedback gains (cpgrl.cpg.feedback.ActorConfig).
+preset: random_small
+seed: ${seed}

@@ -1,0 +1,2 @@
+# The learner (cpgrl.algos.cpg_actor_critic.AlgoConfig); defaults chosen in docs/learning.md.
+episodes: 3000

@@ -1,0 +1,2 @@
+# torchrl's MLFlowLogger, a file store under <run>/logs (pip install mlflow)
+backend: mlflow

@@ -1,0 +1,2 @@
+# episodes.csv only (the default: the run's own table of every episode)
+backend: none

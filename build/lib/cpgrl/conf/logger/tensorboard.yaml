@@ -1,0 +1,3 @@
+# torchrl's TensorboardLogger: event files under <run>/logs (pip install tensorboard)
+#   tensorboard --logdir outputs/train
+backend: tensorboard

@@ -1,0 +1,27 @@
+# experiments/train.py: the CPG-actor-critic on Taga's biped (schema: cpgrl.config.TrainRunConfig)
+#   python experiments/train.py seed=3 algo.episodes=500
+#   python experiments/train.py -m seed=0,1,2,3,4
+#   python experiments/train.py resume=true hydra.run.dir=<an earlier run folder>
+defaults:
+  - train_schema
+  - env: virtual
+  - cpg: taga
+  - actor: random_small
+  - critic: ngnet_reduced
+  - algo: cpg_actor_critic
+  - logger: none
+  - _self_
+
+seed: 0
+
+hydra:
+  run:
+    dir: outputs/train/${now:%Y-%m-%d_%H-%M-%S}_seed${seed}
+  sweep:
+    dir: multirun/train/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: seed${seed}_${hydra.job.num}
+  job:
+    chdir: false
+  # the recipe writes the run's own config.yaml; Hydra's .hydra/ copy would be rewritten
+  # by every resume with the resuming command line's values
+  output_subdir: null

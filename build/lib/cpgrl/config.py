@@ -1,0 +1,256 @@
+"""Typed run configurations, registered in Hydra's ConfigStore.
+
+One dataclass per constructor lives beside its constructor (``PhysicsConfig``,
+``VirtualEnvConfig``, ``CPGConfig``, ``ActorConfig``, ...); this module assembles them
+into the schemas of the experiment entry points. Hydra validates every override against
+them (an unknown key or a wrong type fails before any work, naming the key), and the
+library receives the dataclasses (``OmegaConf.to_object``), never a ``DictConfig``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import DictConfig, OmegaConf
+
+from cpgrl.algos.cpg_actor_critic import AlgoConfig
+from cpgrl.algos.critics import CriticConfig
+from cpgrl.baselines.cmaes import CMAESConfig
+from cpgrl.baselines.ppo import PPOConfig
+from cpgrl.cpg.feedback import ActorConfig
+from cpgrl.cpg.network import CPGConfig
+from cpgrl.envs.virtual import VirtualEnvConfig
+from cpgrl.evaluate import EvalConfig
+from cpgrl.gait import WalkCriterion
+from cpgrl.robustness import BatteryConfig
+from cpgrl.validation import check_choice, check_float, check_int
+
+
+@dataclass
+class VideoConfig:
+    """Video of a controller from PyBullet's software renderer.
+
+    Args:
+        enabled: write the video at all.
+        fps: frames per second (snapped to whole control steps).
+        seconds: length of the video (the start of the run).
+        width, height: frame size in pixels.
+        format: ``"gif"`` or ``"mp4"`` (mp4 needs imageio's ffmpeg plugin).
+    """
+
+    enabled: bool = True
+    fps: float = 25.0
+    seconds: float = 8.0
+    width: int = 320
+    height: int = 240
+    format: str = "gif"
+
+    def __post_init__(self):
+        check_float("video.fps", self.fps, 0.0, 120.0, lo_open=True)
+        check_float("video.seconds", self.seconds, 0.0, lo_open=True)
+        check_int("video.width", self.width, 16, 4096)
+        check_int("video.height", self.height, 16, 4096)
+        check_choice("video.format", self.format, ("gif", "mp4"))
+        if self.enabled and self.format == "mp4":
+            import importlib.util
+
+            if importlib.util.find_spec("imageio_ffmpeg") is None:
+                raise ValueError("video.format=mp4 needs imageio's ffmpeg plugin "
+                                 "(pip install imageio-ffmpeg); use video.format=gif")  # fmt: skip
+
+
+@dataclass
+class WalkRunConfig:
+    """``experiments/walk.py``: run one controller and measure its gait.
+
+    Args:
+        from_run: a finished run folder (``train.py``, ``train_cmaes.py``): replay its
+            ``controller`` (``"result"``, ``"final"``, ``"first_walk"``) on the run's own
+            env, CPG, walk criterion and seed (``env``, ``cpg``, ``actor``, ``criterion``
+            and ``seed`` here are then ignored).
+    """
+
+    env: VirtualEnvConfig = field(default_factory=VirtualEnvConfig)
+    cpg: CPGConfig = field(default_factory=CPGConfig)
+    actor: ActorConfig = field(default_factory=lambda: ActorConfig(preset="taga"))
+    criterion: WalkCriterion = field(default_factory=WalkCriterion)
+    video: VideoConfig = field(default_factory=VideoConfig)
+    duration_s: float = 20.0
+    seed: int = 0
+    from_run: str | None = None
+    controller: str = "result"
+
+    def __post_init__(self):
+        check_choice("controller", self.controller, ("result", "final", "first_walk"))
+
+
+LOGGER_BACKENDS = ("none", "csv", "tensorboard", "wandb", "mlflow")
+
+
+@dataclass
+class LoggerConfig:
+    """Where the per-episode scalars go besides the run's own ``episodes.csv`` (always
+    written: summarize.py, compare.py and resume read it), through torchrl's
+    ``get_logger``.
+
+    Args:
+        backend: ``"none"`` (episodes.csv only), ``"csv"`` (torchrl's CSVLogger, one file
+            per scalar under ``<run>/logs``), ``"tensorboard"`` (event files under
+            ``<run>/logs``), ``"wandb"`` or ``"mlflow"`` (where installed).
+        project: the wandb project / mlflow experiment.
+        wandb_mode: ``"offline"`` (no network: sync later with ``wandb sync <run>/logs``)
+            or ``"online"``.
+        video: also log the result controller's gait video through the logger's video API.
+    """
+
+    backend: str = "none"
+    project: str = "cpgrl"
+    wandb_mode: str = "offline"
+    video: bool = True
+
+    def __post_init__(self):
+        check_choice("logger.backend", self.backend, LOGGER_BACKENDS)
+        check_choice("logger.wandb_mode", self.wandb_mode, ("offline", "online"))
+
+
+@dataclass
+class TrainRunConfig:
+    """``experiments/train.py``: learn the feedback gains with the CPG-actor-critic."""
+
+    env: VirtualEnvConfig = field(default_factory=VirtualEnvConfig)
+    cpg: CPGConfig = field(default_factory=CPGConfig)
+    actor: ActorConfig = field(default_factory=ActorConfig)
+    critic: CriticConfig = field(default_factory=CriticConfig)
+    algo: AlgoConfig = field(default_factory=AlgoConfig)
+    criterion: WalkCriterion = field(default_factory=WalkCriterion)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    video: VideoConfig = field(default_factory=VideoConfig)
+    evaluation: EvalConfig = field(default_factory=EvalConfig)
+    seed: int = 0
+    resume: bool = False
+    torch_threads: int = 1
+
+    def __post_init__(self):
+        check_run(self)
+
+
+@dataclass
+class CMAESRunConfig:
+    """``experiments/train_cmaes.py``: CMA-ES over the eight gains (the baseline)."""
+
+    env: VirtualEnvConfig = field(default_factory=VirtualEnvConfig)
+    cpg: CPGConfig = field(default_factory=CPGConfig)
+    actor: ActorConfig = field(default_factory=ActorConfig)
+    cmaes: CMAESConfig = field(default_factory=CMAESConfig)
+    criterion: WalkCriterion = field(default_factory=WalkCriterion)
+    evaluation: EvalConfig = field(default_factory=EvalConfig)
+    video: VideoConfig = field(default_factory=lambda: VideoConfig(enabled=False))
+    seed: int = 0
+    torch_threads: int = 1
+
+    def __post_init__(self):
+        check_run(self)
+
+
+@dataclass
+class PPORunConfig:
+    """``experiments/train_ppo.py``: TorchRL's PPO on the torque or the virtual env, or
+    CPG-PPO (``ppo.env=cpg``: the feedback actor from ``actor``'s initial gains)."""
+
+    env: VirtualEnvConfig = field(default_factory=lambda: VirtualEnvConfig(backend="native"))
+    cpg: CPGConfig = field(default_factory=CPGConfig)
+    actor: ActorConfig = field(default_factory=ActorConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    criterion: WalkCriterion = field(default_factory=WalkCriterion)
+    evaluation: EvalConfig = field(default_factory=EvalConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    seed: int = 0
+    resume: bool = False
+    torch_threads: int = 1
+
+    def __post_init__(self):
+        check_run(self)
+
+
+@dataclass
+class RobustnessRunConfig:
+    """``experiments/robustness.py``: the robustness battery on one controller.
+
+    Args:
+        actor: the controller's gains (ignored with ``from_run``).
+        from_run: a run folder: its controller (``controller``) and its env and CPG.
+        controller: ``"result"``, ``"final"`` or ``"first_walk"``.
+    """
+
+    env: VirtualEnvConfig = field(default_factory=VirtualEnvConfig)
+    cpg: CPGConfig = field(default_factory=CPGConfig)
+    actor: ActorConfig = field(default_factory=lambda: ActorConfig(preset="taga"))
+    criterion: WalkCriterion = field(default_factory=WalkCriterion)
+    battery: BatteryConfig = field(default_factory=BatteryConfig)
+    from_run: str | None = None
+    controller: str = "result"
+    seed: int = 0
+
+    def __post_init__(self):
+        check_choice("controller", self.controller, ("result", "final", "first_walk"))
+        check_run(self)
+
+
+def check_run(cfg) -> None:
+    """What every recipe's config must satisfy beyond its parts' own checks."""
+    check_int("seed", cfg.seed, 0)
+    if hasattr(cfg, "torch_threads"):
+        check_int("torch_threads", cfg.torch_threads, 1, 256)
+    if hasattr(cfg, "cpg") and hasattr(cfg, "env"):
+        cfg.cpg.check_step(cfg.env.physics.dt)
+
+
+def register_configs() -> ConfigStore:
+    """Store the schemas (idempotent); the yaml files in ``conf/`` build on them."""
+    cs = ConfigStore.instance()
+    cs.store(name="walk_schema", node=WalkRunConfig)
+    cs.store(name="train_schema", node=TrainRunConfig)
+    cs.store(name="cmaes_schema", node=CMAESRunConfig)
+    cs.store(name="ppo_schema", node=PPORunConfig)
+    cs.store(name="robustness_schema", node=RobustnessRunConfig)
+    return cs
+
+
+def unknown_keys(cfg: DictConfig, prefix: str = "") -> list[str]:
+    """Keys of ``cfg`` that its schema does not have (``+algo.bogus=3`` adds one past
+    Hydra's struct check, and ``OmegaConf.to_object`` would keep it silently)."""
+    schema = OmegaConf.get_type(cfg)
+    if not dataclasses.is_dataclass(schema):
+        return []
+    fields = {f.name for f in dataclasses.fields(schema)}
+    bad = []
+    for key in cfg.keys():
+        if key not in fields:
+            bad.append(prefix + str(key))
+        elif isinstance(cfg._get_node(key), DictConfig):
+            bad += unknown_keys(cfg._get_node(key), f"{prefix}{key}.")
+    return bad
+
+
+def typed(cfg: DictConfig, schema: type) -> DictConfig:
+    """A plain config (a saved ``config.yaml``) merged into its typed ``schema``: types are
+    checked and unknown keys refused, as when Hydra composes it."""
+    return OmegaConf.merge(OmegaConf.structured(schema), cfg)
+
+
+def to_dataclass(cfg: DictConfig):
+    """The typed dataclass tree of a composed config (runs each ``__post_init__``).
+
+    Raises:
+        ValueError: naming any key the schema does not know.
+    """
+    bad = unknown_keys(cfg)
+    if bad:
+        raise ValueError(f"unknown config keys {bad}: not in the schema "
+                         f"{OmegaConf.get_type(cfg).__name__}; check the spelling")  # fmt: skip
+    return OmegaConf.to_object(cfg)
+
+
+register_configs()

@@ -1,0 +1,144 @@
+"""The linear actor of the CPG-actor-critic: ``u = W_act y + Feed(S; a)``.
+
+Sato, Nakamura & Ishii (2002) eq. (5) with the structured feedback of eq. (10) (model spec
+``taga_biped.md`` section 4): eight gains ``a1..a8`` feed the flexor neurons, the
+extensors get the negative. ``W_act`` (12x12, zero by default, optionally learnable) is the
+paper's named future work: learning the CPG's internal weights.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from tensordict.nn import TensorDictModule
+from torch import nn
+
+from cpgrl.cpg import matsuoka
+from cpgrl.validation import check_float
+
+PRESETS = ("taga", "zero", "random_small")
+
+
+@dataclass
+class ActorConfig:
+    """Initial gains and what is learned.
+
+    Args:
+        preset: ``"taga"`` (Taga's hand-tuned gains), ``"zero"``, or ``"random_small"``
+            (uniform in ``[-random_scale, random_scale]``, seeded by ``seed``).
+        gains: eight numbers overriding the preset (``None``: use the preset).
+        random_scale: half-width of the ``random_small`` draw, in this model's scale
+            (the paper's "small random values"; the paper's scale is 1/10 of this one).
+        seed: seed of the ``random_small`` draw.
+        learn_w_act: also learn the 12x12 ``W_act``.
+        w_act: its initial value (``None``: zero), e.g. a learned one replayed.
+        gain_box: the learned gains are clipped to ``[-gain_box, gain_box]``.
+    """
+
+    preset: str = "random_small"
+    gains: list[float] | None = None
+    random_scale: float = 0.5
+    seed: int = 0
+    learn_w_act: bool = False
+    w_act: list[list[float]] | None = None
+    gain_box: float = 10.0
+
+    def __post_init__(self):
+        if self.preset not in PRESETS:
+            raise ValueError(f"unknown actor preset {self.preset!r}; choose one of {PRESETS}")
+        check_float("actor.random_scale", self.random_scale, 0.0)
+        check_float("actor.gain_box", self.gain_box, 0.0, lo_open=True)
+        if self.gains is not None:
+            initial_gains(self)  # wrong length or a non-finite gain: refused here, up front
+        if self.w_act is not None:
+            w = torch.as_tensor(self.w_act, dtype=torch.float64)
+            if w.shape != (matsuoka.N_NEURONS, matsuoka.N_NEURONS) or not torch.isfinite(w).all():
+                raise ValueError(
+                    f"actor.w_act must be a finite 12x12 matrix, got shape {tuple(w.shape)}"
+                )
+
+
+def initial_gains(config: ActorConfig) -> torch.Tensor:
+    """The eight initial gains of ``config``, validated.
+
+    Raises:
+        ValueError: an unknown preset, gains of the wrong length, or a non-finite gain.
+    """
+    if config.gains is not None:
+        gains = [float(g) for g in config.gains]
+        if len(gains) != 8:
+            raise ValueError(f"actor.gains needs 8 numbers (a1..a8), got {len(gains)}: {gains}")
+        bad = [i + 1 for i, g in enumerate(gains) if not math.isfinite(g)]
+        if bad:
+            raise ValueError(f"actor.gains has non-finite values at a{bad}: {gains}")
+        return torch.tensor(gains, dtype=torch.float32)
+    if config.preset == "taga":
+        return torch.tensor(matsuoka.TAGA_GAINS, dtype=torch.float32)
+    if config.preset == "zero":
+        return torch.zeros(8)
+    if config.preset == "random_small":
+        g = torch.Generator().manual_seed(int(config.seed))
+        return (torch.rand(8, generator=g) * 2 - 1) * config.random_scale
+    raise ValueError(f"unknown actor preset {config.preset!r}; choose one of {PRESETS}")
+
+
+class FeedbackActor(nn.Module):
+    """``u = y @ W_act.T + S @ A(a).T``: the actor over the virtual system's state.
+
+    Args:
+        config: :class:`ActorConfig`.
+    """
+
+    def __init__(self, config: ActorConfig | None = None):
+        super().__init__()
+        self.config = config or ActorConfig()
+        self.gains = nn.Parameter(initial_gains(self.config))
+        w_act = torch.zeros(matsuoka.N_NEURONS, matsuoka.N_NEURONS)
+        if self.config.w_act is not None:
+            w_act = torch.as_tensor(self.config.w_act, dtype=torch.float32)
+        if self.config.learn_w_act:
+            self.w_act = nn.Parameter(w_act)
+        else:
+            self.register_buffer("w_act", w_act)
+        self.register_buffer("basis", torch.as_tensor(matsuoka.FEEDBACK_BASIS, dtype=torch.float32))
+
+    def forward(self, sensors: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        if sensors.shape[-1] != 8 or y.shape[-1] != matsuoka.N_NEURONS:
+            raise ValueError(
+                f"FeedbackActor wants sensors (..., 8) and y (..., 12), got "
+                f"{tuple(sensors.shape)} and {tuple(y.shape)}"
+            )
+        feed = matsuoka.structured_feedback(sensors, self.gains, self.basis)
+        return feed + matsuoka.batch_invariant_matvec(self.w_act, y)
+
+    @torch.no_grad()
+    def clip_(self) -> None:
+        """Project the gains onto the box ``[-gain_box, gain_box]``."""
+        self.gains.clamp_(-self.config.gain_box, self.config.gain_box)
+
+
+class FeedbackPopulation(nn.Module):
+    """One set of gains per sub-env of a batch: ``u_i = Feed(S_i; a_i)`` (``W_act = 0``), the
+    rows' arithmetic the same as :class:`FeedbackActor`'s with each row's gains (so a
+    population evaluated side by side acts as each member alone; CMA-ES uses it).
+
+    Args:
+        gains: ``(P, 8)``.
+    """
+
+    def __init__(self, gains: torch.Tensor):
+        super().__init__()
+        self.register_buffer("gains", torch.as_tensor(gains, dtype=torch.float32).reshape(-1, 8))
+        self.register_buffer("basis", torch.as_tensor(matsuoka.FEEDBACK_BASIS, dtype=torch.float32))
+
+    def forward(self, sensors: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        a = (self.gains @ self.basis.reshape(8, -1)).reshape(-1, matsuoka.N_NEURONS, 8)
+        return (sensors[..., None, :] * a).sum(-1)
+
+
+def make_actor_module(actor: nn.Module, out_key="action") -> TensorDictModule:
+    """The actor (a :class:`FeedbackActor` or a :class:`FeedbackPopulation`) as a
+    ``TensorDictModule``: ``("sensors", ("cpg", "y")) -> out_key``."""
+    return TensorDictModule(actor, in_keys=["sensors", ("cpg", "y")], out_keys=[out_key])

@@ -1,0 +1,161 @@
+"""The Matsuoka CPG of Taga's biped as a batched, differentiable torch module.
+
+The module is a thin shell: constants are buffers (or parameters, when listed in
+``learnable``), the math is :mod:`cpgrl.cpg.matsuoka`, and the state ``(u, v)`` is passed
+in and out (in a tensordict under ``("cpg", "u")`` and ``("cpg", "v")``), never cached
+on the module.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from torch import nn
+
+from cpgrl.cpg import matsuoka
+from cpgrl.validation import check_choice, check_float
+
+CPG_PARAMS = ("w", "tau", "tau_adapt", "beta", "u0")
+
+
+@dataclass
+class CPGConfig:
+    """Constants of the basic CPG (spec ``taga_biped.md`` section 3; Taga's values).
+
+    Args:
+        u0: tonic drive ``I^bias`` (5.5 walks; the gait speeds up as it rises).
+        beta: adaptation gain.
+        tau_hip, tau_adapt_hip: time constants of hip neurons 1-4 (s).
+        tau_distal, tau_adapt_distal: time constants of knee and ankle neurons 5-12 (s).
+        w_mutual, w_hip_cross, w_hip_to_distal: connection weights.
+        integrator: ``"euler"`` (explicit Euler at the physics step, the default: the body
+            is integrated by PyBullet's semi-implicit Euler at that same step, and at 1 ms
+            Euler is within 1e-3 of RK4 at 0.1 ms, see the tests) or ``"rk4"``.
+        learnable: names from ``CPG_PARAMS`` to make ``nn.Parameter`` s.
+    """
+
+    u0: float = 5.5
+    beta: float = 2.5
+    tau_hip: float = 0.05
+    tau_adapt_hip: float = 0.6
+    tau_distal: float = 0.025
+    tau_adapt_distal: float = 0.3
+    w_mutual: float = -2.0
+    w_hip_cross: float = -1.0
+    w_hip_to_distal: float = -1.0
+    integrator: str = "euler"
+    learnable: list[str] = field(default_factory=list)
+
+    def __post_init__(self):
+        check_choice("cpg.integrator", self.integrator, ("euler", "rk4"))
+        for name in ("tau_hip", "tau_adapt_hip", "tau_distal", "tau_adapt_distal"):
+            check_float(f"cpg.{name}", getattr(self, name), 0.0, lo_open=True)
+        check_float("cpg.beta", self.beta, 0.0)
+        for name in ("u0", "w_mutual", "w_hip_cross", "w_hip_to_distal"):
+            check_float(f"cpg.{name}", getattr(self, name))
+        unknown = [n for n in self.learnable if n not in CPG_PARAMS]
+        if unknown:
+            raise ValueError(
+                f"unknown learnable CPG parameters {unknown}; choose from {CPG_PARAMS}"
+            )
+
+    def check_step(self, dt: float) -> None:
+        """Refuse a physics step at which the configured integrator is unstable.
+
+        The fastest rate of the network is the spectral radius of its Jacobian with every
+        neuron active (the linear regime: ``(-I + W)/tau`` on u, the adaptation loop
+        through ``beta`` and ``tau'``); explicit Euler needs ``dt`` times it below 2, RK4
+        below 2.78 (the stability bounds of the two methods on the real axis).
+
+        Raises:
+            ValueError: naming the time constants and the step.
+        """
+        w, tau, tau_adapt, beta, _ = self.arrays()
+        n = len(tau)
+        jac = np.block([[(w - np.eye(n)) / tau[:, None], -beta * np.diag(1.0 / tau)],
+                        [np.diag(1.0 / tau_adapt), -np.diag(1.0 / tau_adapt)]])  # fmt: skip
+        rate = float(np.abs(np.linalg.eigvals(jac)).max())
+        bound = 2.0 if self.integrator == "euler" else 2.78
+        if not dt * rate < bound:
+            raise ValueError(
+                f"cpg: {self.integrator} at the physics step {dt:g} s is unstable for these "
+                f"time constants (step x fastest rate = {dt * rate:.3g}, must be < {bound}); "
+                f"raise cpg.tau_hip / cpg.tau_distal (smallest tau {float(tau.min()):g} s) "
+                "or lower env.physics.dt"
+            )
+
+    def arrays(self) -> tuple:
+        """``(w, tau, tau_adapt, beta, u0)`` as numpy values, the argument order of
+        :func:`cpgrl.cpg.matsuoka.derivatives`."""
+        w = matsuoka.taga_weights(self.w_mutual, self.w_hip_cross, self.w_hip_to_distal)
+        tau, tau_adapt = matsuoka.taga_time_constants(
+            self.tau_hip, self.tau_adapt_hip, self.tau_distal, self.tau_adapt_distal
+        )
+        return w, tau, tau_adapt, float(self.beta), float(self.u0)
+
+
+class MatsuokaCPG(nn.Module):
+    """Taga's 12-neuron oscillator network; batched over leading dimensions.
+
+    Args:
+        config: :class:`CPGConfig`.
+        dtype: dtype of the constants (float64 keeps them exact, e.g. to compare with the
+            env's numpy integration).
+
+    Example:
+        >>> cpg = MatsuokaCPG(CPGConfig())
+        >>> u, v = cpg.initial_state(batch=(8,))
+        >>> u, v = cpg.step(u, v, drive=torch.zeros(8, 12), dt=1e-3)
+    """
+
+    def __init__(self, config: CPGConfig | None = None, dtype=torch.float32):
+        super().__init__()
+        self.config = config or CPGConfig()
+        for name, value in zip(CPG_PARAMS, self.config.arrays()):
+            tensor = torch.as_tensor(np.asarray(value), dtype=dtype)
+            if name in self.config.learnable:
+                self.register_parameter(name, nn.Parameter(tensor))
+            else:
+                self.register_buffer(name, tensor)
+
+    def params(self) -> tuple:
+        """``(w, tau, tau_adapt, beta, u0)`` as tensors (parameters or buffers)."""
+        return tuple(getattr(self, n) for n in CPG_PARAMS)
+
+    def initial_state(self, batch=(), dtype=torch.float32) -> tuple[torch.Tensor, torch.Tensor]:
+        """``u = v = 0`` (spec section 3), shape ``(*batch, 12)``."""
+        z = torch.zeros(*batch, matsuoka.N_NEURONS, dtype=dtype, device=self.tau.device)
+        return z, z.clone()
+
+    def derivatives(self, u, v, drive):
+        """``(du/dt, dv/dt)``, see :func:`cpgrl.cpg.matsuoka.derivatives`."""
+        return matsuoka.derivatives(u, v, drive, *self.params())
+
+    def step(self, u, v, drive, dt: float, method: str | None = None):
+        """One integration step with the drive held; ``method`` defaults to the config's."""
+        method = method or self.config.integrator
+        stepper = {"euler": matsuoka.euler_step, "rk4": matsuoka.rk4_step}.get(method)
+        if stepper is None:
+            raise ValueError(f"unknown integrator {method!r}; choose 'euler' or 'rk4'")
+        return stepper(u, v, drive, dt, *self.params())
+
+    def forward(self, u, v, drive, dt: float):
+        """Same as :meth:`step` with the configured integrator; returns ``(u, v, y)``."""
+        u, v = self.step(u, v, drive, dt)
+        return u, v, matsuoka.relu(u)
+
+    def rollout(self, u, v, drive, dt: float, n_steps: int):
+        """Integrate ``n_steps`` with a constant or per-step drive (``(T, *batch, 12)``).
+
+        Returns:
+            ``(us, vs)`` of shape ``(n_steps, *batch, 12)``, differentiable (BPTT).
+        """
+        us, vs = [], []
+        for k in range(n_steps):
+            d = drive[k] if drive.dim() == u.dim() + 1 else drive
+            u, v = self.step(u, v, d, dt)
+            us.append(u)
+            vs.append(v)
+        return torch.stack(us), torch.stack(vs)

@@ -1,0 +1,198 @@
+"""Train the CPG-actor-critic on Taga's biped (Sato, Nakamura & Ishii 2002).
+
+    python experiments/train.py                       # the paper's experiment, seed 0
+    python experiments/train.py seed=3 algo.episodes=500
+    python experiments/train.py -m seed=0,1,2,3,4     # a Hydra multirun over seeds
+    python experiments/train.py resume=true hydra.run.dir=outputs/train/<run>
+
+Run folder (Hydra's): config.yaml (resolved), invocations.jsonl (each start and resume,
+with any changed key), episodes.csv (one row per episode), logs/ or wandb/ (with
+logger=csv, tensorboard, wandb or mlflow: the same scalars through torchrl's logger, and
+the result's gait video where the backend takes one), checkpoint.pt (every algo.checkpoint_every episodes: actor, critic with its EM
+statistics, optimiser, RNG states, episode counter, history, the result so far; the one
+before it is kept as checkpoint.prev.pt), learning_curves.png, and a folder of walk.py's
+pictures and video for each controller: result/ (the run's result: the best controller
+by the walk test and the pushes, see cpgrl.algos.cpg_actor_critic.AlgoConfig),
+first_walk/ (the first that passed the walk test) and final/ (the last); summary.json
+(the evaluation protocol's numbers for each). The last stdout line is the summary JSON.
+The run ends when its result has settled (held for algo.settle_after walk tests), or at
+algo.episodes with algo.stop_when_settled=false.
+
+A fresh run refuses a folder that holds a run already. ``resume=true`` continues the
+run exactly as if it had not been interrupted, with the run's own saved config: only
+``algo.episodes`` (to extend or shorten the budget) and ``algo.stop_when_settled`` (to go
+on past a settled result) may be changed on the command line.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import logging
+import time
+from pathlib import Path
+
+import hydra
+import torch
+from omegaconf import DictConfig
+
+from cpgrl import checkpoint  # noqa: E402
+from cpgrl.algos.cpg_actor_critic import build, train  # noqa: E402
+from cpgrl.config import TrainRunConfig, WalkRunConfig  # noqa: E402
+from cpgrl.cpg.feedback import ActorConfig, FeedbackActor  # noqa: E402
+from cpgrl.evaluate import evaluate_controller  # noqa: E402
+from cpgrl.evaluate import summary as eval_summary  # noqa: E402
+from cpgrl.recipes.runfolder import (  # noqa: E402
+    Progress,
+    RunError,
+    fault_point,
+    finish,
+    log_gait_video,
+    make_logger,
+    record_invocation,
+    run_folder,
+    save_config,
+    start_run,
+    to_yaml,
+    write_atomic,
+)
+from cpgrl.recipes.walk import run_walk  # noqa: E402
+from cpgrl.viz.curves import learning_curves, read_episodes  # noqa: E402
+
+log = logging.getLogger("train")
+
+# keys that may differ from the run's own config on resume (the budget)
+RESUMABLE = ("algo.episodes", "algo.stop_when_settled")
+METHOD = "cpg_actor_critic"
+
+COLUMNS = ["episode", "return", "distance_m", "episode_length_s", "fell", "blew_up", "td_error", "units",
+           "produced", "deleted", "q_mean", "dq_du_norm", "noise_sigma",
+           *[f"a{i}" for i in range(1, 9)],
+           "eval_walks", "eval_distance_m", "eval_speed_mps", "eval_time_s", "eval_push_forward_ns",
+           "eval_push_backward_ns", "result_episode", "wall_s"]  # fmt: skip
+
+
+def write_episodes(path: Path, rows: list[dict]) -> None:
+    """Rewrite episodes.csv from the history, atomically (at start and on resume)."""
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=COLUMNS, extrasaction="ignore")
+    w.writeheader()
+    w.writerows(rows)
+    write_atomic(path, buf.getvalue())
+
+
+def save_checkpoint(path: Path, state, cfg_yaml: str) -> None:
+    """Atomic write: a killed run leaves the previous checkpoint intact."""
+    checkpoint.save(path, METHOD, cfg_yaml, state.state_dict(),
+                    before_replace=lambda: fault_point("checkpoint_write"))  # fmt: skip
+
+
+@hydra.main(version_base="1.3", config_path="pkg://cpgrl.conf", config_name="train")
+def main(dcfg: DictConfig) -> None:
+    try:
+        run(dcfg)
+    except RunError as err:
+        raise SystemExit(f"train.py: {err}") from None
+
+
+def run(dcfg: DictConfig) -> None:
+    t_start = time.perf_counter()
+    out = run_folder()
+    ckpt = out / "checkpoint.pt"
+    cfg, run_dcfg, saved, changed = start_run(out, dcfg, TrainRunConfig, METHOD, RESUMABLE)
+    torch.set_num_threads(cfg.torch_threads)
+
+    # --- build env, actor, critic, optimiser (and restore the checkpoint's state)
+    state = build(cfg.env, cfg.cpg, cfg.actor, cfg.critic, cfg.algo, cfg.seed)
+    if saved is not None:
+        state.load_state_dict(saved["state"])
+        log.info("resumed %s at episode %d", out, state.episode)
+    if state.episode > cfg.algo.episodes:
+        raise RunError(f"algo.episodes={cfg.algo.episodes} is below the {state.episode} "
+                       "episodes this run has done already")  # fmt: skip
+    # written only after every check: a refused start changes nothing in the folder
+    cfg_yaml = save_config(out, run_dcfg) if (changed or not dcfg.resume) else to_yaml(run_dcfg)
+    record_invocation(out, resume=bool(dcfg.resume), from_episode=state.episode,
+                      changed=changed)  # fmt: skip
+    write_episodes(out / "episodes.csv", state.history)
+    logger = make_logger(cfg.logger, out, state.episode if dcfg.resume else None)
+
+    # --- loop
+    bar = Progress(total=cfg.algo.episodes, initial=state.episode, desc="episodes")
+    episodes_file = open(out / "episodes.csv", "a", newline="")
+    writer = csv.DictWriter(episodes_file, fieldnames=COLUMNS, extrasaction="ignore")
+
+    def progress(m: dict) -> None:
+        writer.writerow(m)
+        episodes_file.flush()
+        fault_point("episode")
+        gains = " ".join(f"{m[f'a{i}']:+.2f}" for i in range(1, 9))
+        bar.set_postfix_str(
+            f"R={m['return']:.2f} d={m['distance_m']:.2f}m T={m['episode_length_s']:.2f}s a=[{gains}]"
+        )
+        bar.update(1)
+
+    result = train(state, cfg.algo, cfg.criterion, cfg.evaluation, logger=logger,
+                   progress=progress, checkpoint=lambda s: save_checkpoint(ckpt, s, cfg_yaml))  # fmt: skip
+    bar.close()
+    episodes_file.close()
+
+    # --- evaluate and save: the result, the first passing and the final controller
+    fault_point("final_eval")
+    learning_curves(
+        read_episodes(out / "episodes.csv"), out / "learning_curves.png", result["episodes_to_walk"]
+    )
+    res = result["result"]
+    controllers = {
+        "result": None if res is None else (res["gains"], res["w_act"], res["evaluation"]),
+        "first_walk": None if result["first_walk_gains"] is None
+        else (result["first_walk_gains"], result["first_walk_w_act"], None),
+        "final": (result["final_gains"], result["final_w_act"], None),
+    }  # fmt: skip
+    evaluations = {}
+    for name, ctrl in controllers.items():
+        if ctrl is None:
+            evaluations[name] = None
+            continue
+        gains, w_act, known = ctrl
+        actor = ActorConfig(gains=gains, w_act=w_act)
+        evaluations[name] = known or eval_summary(evaluate_controller(
+            cfg.env, cfg.cpg, FeedbackActor(actor), cfg.evaluation, cfg.criterion))  # fmt: skip
+        (out / name).mkdir(exist_ok=True)
+        run_walk(WalkRunConfig(env=cfg.env, cpg=cfg.cpg, actor=actor, criterion=cfg.criterion,
+                               video=cfg.video, seed=cfg.seed), out / name)  # fmt: skip
+    if logger is not None:
+        log_gait_video(logger, cfg.logger, out / "result" / f"walk.{cfg.video.format}",
+                       result["episodes"])  # fmt: skip
+    last = [m for m in result["history"] if m.get("eval_walks") is not None
+            and m["episode"] >= result["episodes"] - 500]  # fmt: skip
+    summary = {
+        "method": METHOD,
+        "walked": result["walked"],
+        "episodes_to_walk": result["episodes_to_walk"],
+        "episodes": result["episodes"],
+        "stopped_early": result["stopped_early"],
+        "settled": result["settled"],
+        # full precision: a replay of any of them is exact
+        "result_gains": None if res is None else res["gains"],
+        "result_w_act": None if res is None else res["w_act"],
+        "result_episode": None if res is None else res["episode"],
+        "first_walk_gains": result["first_walk_gains"],
+        "first_walk_w_act": result["first_walk_w_act"],
+        "final_gains": result["final_gains"],
+        "final_w_act": result["final_w_act"],
+        # the evaluation protocol (cpgrl.evaluate) on each controller
+        **evaluations,
+        "walk_tests_last_500": {
+            "passed": sum(bool(m["eval_walks"]) for m in last),
+            "of": len(last),
+        },  # fmt: skip
+        "seed": cfg.seed,
+        "wall_s": round(time.perf_counter() - t_start, 1),
+        "run_dir": str(out),
+    }
+    finish(out, summary)
+
+
+if __name__ == "__main__":
+    main()

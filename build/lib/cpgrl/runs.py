@@ -1,0 +1,105 @@
+"""Reading what a run folder holds: its config and the controllers it learned.
+
+A run folder (written by ``experiments/train.py``, ``train_cmaes.py``, ...) holds the
+resolved ``config.yaml`` and a ``summary.json`` naming the method and its controllers'
+gains (``result_gains``: the run's result, the best controller by the evaluation;
+``final_gains``: the last; ``first_walk_gains``: the first that passed the walk test).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+CONTROLLERS = {"result": "result_gains", "final": "final_gains", "first_walk": "first_walk_gains"}
+
+
+class RunFolderError(Exception):
+    """A folder that is not a run, or lacks what was asked of it."""
+
+
+def read_summary(run: str | Path) -> dict:
+    path = Path(run) / "summary.json"
+    if not path.is_file():
+        raise RunFolderError(f"{run} has no summary.json: not a finished run folder")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise RunFolderError(f"{path} is not valid JSON ({err})") from None
+
+
+def run_config(run: str | Path, schema: type):
+    """The run's ``config.yaml`` as the dataclasses of ``schema``."""
+    from cpgrl.config import to_dataclass, typed
+
+    path = Path(run) / "config.yaml"
+    if not path.is_file():
+        raise RunFolderError(f"{run} has no config.yaml")
+    return to_dataclass(typed(OmegaConf.create(path.read_text()), schema))
+
+
+def load_gains(run: str | Path, which: str = "result") -> tuple[list[float], str, dict]:
+    """``(gains, the controller actually taken, summary)`` of a run that learned feedback
+    gains (CPG-actor-critic, CMA-ES, CPG-PPO). ``which="result"`` falls back to the final
+    gains for a run that has no separate result (CMA-ES: its final mean is its result)."""
+    if which not in CONTROLLERS:
+        raise RunFolderError(f"controller must be one of {sorted(CONTROLLERS)}, got {which!r}")
+    summary = read_summary(run)
+    key = CONTROLLERS[which]
+    if summary.get(key) is None and which == "result" and summary.get("final_gains"):
+        key, which = "final_gains", "final"
+    gains = summary.get(key)
+    if gains is None:
+        method = summary.get("method", "?")
+        raise RunFolderError(f"{run} ({method}) has no {key}: "
+                             + ("its policy is a network, not feedback gains" if "ppo" in method
+                                and "cpg" not in method else "that controller does not exist in this run"))  # fmt: skip
+    return [float(g) for g in gains], which, summary
+
+
+# which schema a method's run folder was written with (cpgrl.config)
+SCHEMAS = {"cpg_actor_critic": "TrainRunConfig", "cpg_nac": "TrainRunConfig",
+           "cmaes": "CMAESRunConfig"}  # fmt: skip
+
+
+@dataclass
+class Controller:
+    """A learned controller with what it ran on: ``env``, ``cpg``, ``actor`` (an
+    ``ActorConfig`` with the exact gains and W_act), the run's walk ``criterion``,
+    ``evaluation`` protocol and ``seed``; ``which`` controller it is and a ``source`` line."""
+
+    env: object
+    cpg: object
+    actor: object
+    criterion: object
+    evaluation: object
+    seed: int
+    which: str
+    method: str
+    source: str
+
+
+def load_controller(run: str | Path, which: str = "result") -> Controller:
+    """The ``which`` controller of a finished run folder, with the run's own env, CPG and
+    walk criterion, so that a replay is the run's own evaluation to the bit::
+
+        c = load_controller("outputs/train/<run>")
+        actor = FeedbackActor(c.actor)
+    """
+    import cpgrl.config
+    from cpgrl.cpg.feedback import ActorConfig
+
+    gains, which, summary = load_gains(run, which)
+    method = summary.get("method", "?")
+    if method not in SCHEMAS:
+        raise RunFolderError(f"{run}: method {method!r} has no feedback-gain controller to load "
+                             f"(loadable: {sorted(SCHEMAS)})")  # fmt: skip
+    saved = run_config(run, getattr(cpgrl.config, SCHEMAS[method]))
+    w_act = summary.get(f"{which}_w_act")
+    actor = ActorConfig(gains=gains, w_act=w_act)
+    return Controller(env=saved.env, cpg=saved.cpg, actor=actor, criterion=saved.criterion,
+                      evaluation=saved.evaluation, seed=saved.seed, which=which, method=method,
+                      source=f"{run} ({method}, {which} controller)")  # fmt: skip

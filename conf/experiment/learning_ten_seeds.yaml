@@ -1,0 +1,20 @@
+# @package _global_
+# docs/learning.md's ten-seed table (train.py): the default recipe, full 3000-episode
+# budget, seeds 0-9, two jobs side by side; then summarize.py / compare.py over the folder:
+#   python experiments/train.py -m experiment=learning_ten_seeds
+#   python experiments/train.py -m experiment=learning_ten_seeds algo=cpg_nac
+defaults:
+  - override /hydra/launcher: joblib
+algo:
+  stop_when_settled: false
+video:
+  enabled: false
+hydra:
+  launcher:
+    n_jobs: 2
+  sweeper:
+    params:
+      seed: 0,1,2,3,4,5,6,7,8,9
+  sweep:
+    dir: multirun/learning/${algo.name}_${env.backend}
+    subdir: seed${seed}

@@ -1,0 +1,208 @@
+"""Compare methods from their run folders: a table and learning curves.
+
+    python experiments/compare.py multirun/train/<date> multirun/cmaes/<date> multirun/ppo/<date> [--out docs/compare]
+
+Each argument is a run folder or a folder of run folders (train.py, train_cmaes.py or
+train_ppo.py); runs without a summary.json (still running) are skipped and listed.
+Writes ``<out>/comparison.md`` and ``<out>/comparison.csv`` (method, seeds,
+success rate, episodes to walk median and range, frames, simulated and wall seconds to
+walk (medians over the runs that walked), how many final controllers walk and survive
++-60 N s, their median speed) and ``<out>/curves.png`` (the fraction of the seeds that
+have walked against episodes, frames and wall time, and the return's median and IQR
+against episodes). The last
+stdout line is one JSON object with the table rows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import statistics
+from collections import defaultdict
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from cpgrl.recipes.summarize import runs_in  # noqa: E402
+from cpgrl.viz.curves import smooth  # noqa: E402
+
+CONTROL_DT = 0.03  # s per RL step of the default virtual system (PPO rows are per frame)
+
+
+def label(summary: dict, run: Path | None = None) -> str:
+    """The method's row name: PPO's carries its reward when it is not the paper's. (A
+    train.py summary written before it named ``algo.name`` is named from config.yaml.)"""
+    method = summary.get("method", "cpg_actor_critic")
+    if method == "cpg_actor_critic" and run is not None and (run / "config.yaml").is_file():
+        from omegaconf import OmegaConf
+
+        method = str(OmegaConf.select(OmegaConf.load(run / "config.yaml"), "algo.name",
+                                      default=method))  # fmt: skip
+    reward = summary.get("reward", "paper")
+    return method if reward == "paper" else f"{method} ({reward} reward)"
+
+
+def read_run(run: Path) -> dict:
+    """Per-run curves (against episodes, frames, wall seconds) and walk numbers."""
+    with open(run / "episodes.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    summary = (
+        json.loads((run / "summary.json").read_text()) if (run / "summary.json").is_file() else {}
+    )
+    if "batch" in (rows[0] if rows else {}):  # PPO: one row per collector batch
+        ep = np.array([float(r["episodes"]) for r in rows])
+        frames = np.array([float(r["frames"]) for r in rows])
+        sim = frames * float(summary.get("control_interval_s", CONTROL_DT))
+        length = np.array([float(r["mean_episode_length_s"] or "nan") for r in rows])
+        ret = np.array([float(r.get("mean_episode_return") or "nan") for r in rows])
+        wall = np.array([float(r["wall_s"]) for r in rows])  # since the start, rollouts included
+        first = next((i for i, r in enumerate(rows) if r.get("eval_walks") == "True"), None)
+        to_walk = None if first is None else int(ep[first])
+    else:  # one row per episode: a running mean over 20 episodes, as PPO's rows average a batch
+        raw = np.array([float(r["episode_length_s"]) for r in rows])
+        length = smooth(raw, 20)
+        ret = smooth(np.array([float(r.get("return") or "nan") for r in rows]), 20)
+        ep = np.arange(1, len(rows) + 1, dtype=float)
+        sim = np.cumsum(raw)
+        frames = np.round(sim / CONTROL_DT)
+        wall = np.cumsum([float(r["wall_s"]) for r in rows])
+        first = next((i for i, r in enumerate(rows) if r.get("eval_walks") == "True"), None)
+        to_walk = None if first is None else first + 1
+    at = (lambda x: None) if first is None else (lambda x: float(x[first]))  # noqa: E731
+    return {
+        "method": label(summary, run), "seed": summary.get("seed"), "episodes": ep, "frames": frames,
+        "sim_s": sim, "wall_s": wall, "length": length, "return": ret,
+        "episodes_to_walk": to_walk, "frames_to_walk": at(frames), "sim_s_to_walk": at(sim),
+        "wall_s_to_walk": at(wall), "final": summary.get("final") or {},
+    }  # fmt: skip
+
+
+def table(runs: list[dict]) -> list[dict]:
+    by = defaultdict(list)
+    for r in runs:
+        by[r["method"]].append(r)
+    rows = []
+    for method, rs in sorted(by.items()):
+        walked = [r for r in rs if r["episodes_to_walk"] is not None]
+
+        def med(k, walked=walked):
+            return round(statistics.median([r[k] for r in walked]), 1) if walked else None
+
+        finals = [r["final"] for r in rs]
+        speeds = [
+            f["speed_mps"] for f in finals if f.get("walks") and f.get("speed_mps") is not None
+        ]
+        rows.append({
+            "method": method, "seeds": len(rs), "success_rate": round(len(walked) / len(rs), 3),
+            "episodes_to_walk_median": med("episodes_to_walk"),
+            "episodes_to_walk_min": min((r["episodes_to_walk"] for r in walked), default=None),
+            "episodes_to_walk_max": max((r["episodes_to_walk"] for r in walked), default=None),
+            "frames_to_walk_median": med("frames_to_walk"),
+            "sim_s_to_walk_median": med("sim_s_to_walk"), "wall_s_to_walk_median": med("wall_s_to_walk"),
+            "final_walks": sum(bool(f.get("walks")) for f in finals),
+            "final_survives_60": sum(bool(f.get("walks")) and min(f.get("largest_push_forward_ns", 0),
+                                     f.get("largest_push_backward_ns", 0)) >= 60 for f in finals),
+            "final_speed_mps_median": round(statistics.median(speeds), 2) if speeds else None,
+        })  # fmt: skip
+    return rows
+
+
+def success_fraction(
+    runs: list[dict], grid: np.ndarray, key: str = "episodes_to_walk"
+) -> np.ndarray:
+    """The fraction of the runs whose first walk test passed within ``grid`` (episodes,
+    or frames / wall seconds with ``key``)."""
+    firsts = np.array([np.inf if r[key] is None else r[key] for r in runs])
+    return (firsts[:, None] <= grid[None, :]).mean(0)
+
+
+def band(runs: list[dict], xkey: str, grid: np.ndarray, ykey: str = "length"):
+    """Median and quartiles of ``ykey`` across runs on a common x grid (a run
+    contributes only where it has data: one that stopped at its first walk stops there)."""
+    ys = np.full((len(runs), len(grid)), np.nan)
+    for i, r in enumerate(runs):
+        x, y = r[xkey], r[ykey]
+        ok = np.isfinite(y)
+        if ok.sum() > 1:
+            inside = grid <= x[ok][-1]
+            ys[i, inside] = np.interp(grid[inside], x[ok], y[ok])
+    with np.errstate(all="ignore"):
+        return np.nanpercentile(ys, 25, 0), np.nanmedian(ys, 0), np.nanpercentile(ys, 75, 0)
+
+
+def curves(runs: list[dict], path: Path) -> None:
+    """Four panels: the fraction of seeds that have walked against episodes, frames and
+    wall seconds (log scales: the methods differ by orders of magnitude in the last two),
+    and the return's median and IQR against episodes (a run that stopped at its first walk
+    leaves the band there; the band's right end is then the few runs that went on)."""
+    by = defaultdict(list)
+    for r in runs:
+        by[r["method"]].append(r)
+    fig, axes = plt.subplots(1, 4, figsize=(20, 4.2))
+    for method, rs in sorted(by.items()):
+        color = None
+        for ax, xkey, key in ((axes[0], "episodes", "episodes_to_walk"), (axes[1], "frames", "frames_to_walk"),
+                              (axes[2], "wall_s", "wall_s_to_walk")):  # fmt: skip
+            top = max(r[xkey][-1] for r in rs if len(r[xkey]))
+            grid = (
+                np.linspace(0, top, 400)
+                if xkey == "episodes"
+                else np.geomspace(max(top, 2) * 1e-4, top, 400)
+            )
+            (line,) = ax.step(grid, success_fraction(rs, grid, key), where="post", color=color,
+                              label=f"{method} ({len(rs)} seeds)")  # fmt: skip
+            color = line.get_color()
+        top = max(r["episodes"][-1] for r in rs if len(r["episodes"]))
+        grid = np.linspace(1, top, 400)
+        lo, mid, hi = band(rs, "episodes", grid, "return")
+        axes[3].plot(grid, mid, color=color)
+        axes[3].fill_between(grid, lo, hi, color=color, alpha=0.2)
+    for ax, xl in zip(axes, ("episodes", "frames (control steps)", "wall time (s)", "episodes")):
+        ax.set_xlabel(xl)
+    for ax in axes[1:3]:
+        ax.set_xscale("log")
+    for ax in axes[:3]:
+        ax.set_ylabel("fraction of seeds that have walked")
+        ax.set_ylim(-0.02, 1.02)
+    axes[3].set_ylabel("episode return (running mean), median and IQR")
+    axes[0].legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("folders", nargs="+")
+    ap.add_argument("--out", default="compare")
+    args = ap.parse_args()
+    folders = [r for f in args.folders for r in runs_in(Path(f))]
+    unfinished = [r for r in folders if not (r / "summary.json").is_file()]
+    if unfinished:  # a run without its summary is still going (or died): its method is unknown
+        print("skipped, no summary.json yet: " + ", ".join(str(r) for r in unfinished))
+    runs = [read_run(r) for r in folders if r not in unfinished]
+    if not runs:
+        raise SystemExit(f"no run folders (with episodes.csv) under {args.folders}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = table(runs)
+    with open(out / "comparison.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    cols = list(rows[0])
+    md = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    md += ["| " + " | ".join("" if r[c] is None else str(r[c]) for c in cols) + " |" for r in rows]
+    (out / "comparison.md").write_text("\n".join(md) + "\n")
+    curves(runs, out / "curves.png")
+    print("\n".join(md))
+    print(json.dumps(rows))
+
+
+if __name__ == "__main__":
+    main()

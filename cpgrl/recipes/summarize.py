@@ -1,0 +1,120 @@
+"""Summarise training run folders (train.py or train_cmaes.py) as a Markdown table.
+
+    python experiments/summarize.py multirun/train/<date> [more folders ...] [--json out.json]
+
+Each argument is a run folder or a folder of run folders (a Hydra multirun). One row a
+run: seed, episodes run, episodes and training wall seconds to the first passed walk
+test, then for the result and the final controller (the evaluation protocol of
+``cpgrl.evaluate``): whether it walks, its speed over the 30 s run and the largest hip
+push it survives each way, and the walk tests passed over the run's last 500 episodes.
+A run still in progress is read from its episodes.csv. Below the table: counts, medians
+and ranges; the last stdout line is the same aggregate as one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import statistics
+from pathlib import Path
+
+
+def runs_in(path: Path) -> list[Path]:
+    if (path / "episodes.csv").is_file():
+        return [path]
+    return sorted(p.parent for p in path.glob("*/episodes.csv"))
+
+
+def read_run(run: Path) -> dict:
+    with open(run / "episodes.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    first = next((i for i, r in enumerate(rows) if r.get("eval_walks") == "True"), None)
+    upto = rows[: first + 1] if first is not None else rows
+    summary = (
+        json.loads((run / "summary.json").read_text()) if (run / "summary.json").is_file() else {}
+    )
+    return {
+        "run": run.name,
+        "seed": summary.get("seed", ""),
+        "method": summary.get("method", ""),
+        "episodes": len(rows),
+        "episodes_to_walk": first + 1 if first is not None else None,
+        "wall_s_to_walk": round(sum(float(r["wall_s"]) for r in upto), 1),
+        "sim_s_to_walk": round(sum(float(r["episode_length_s"]) for r in upto), 1),
+        "done": bool(summary),
+        "result": summary.get("result"),
+        "final": summary.get("final"),
+        "walk_tests_last_500": summary.get("walk_tests_last_500"),
+    }
+
+
+def _controller(ev: dict | None) -> str:
+    """``walks, speed, +fwd/-back`` of one evaluated controller, or blanks."""
+    if not ev:
+        return " | | "
+    speed = ev.get("speed_mps")
+    push = f"+{ev['largest_push_forward_ns']:g} / -{ev['largest_push_backward_ns']:g}"
+    return f"{'yes' if ev['walks'] else 'no'} | {'' if speed is None else f'{speed:.2f}'} | {push}"
+
+
+def survives(ev: dict | None, ns: float) -> bool:
+    return bool(ev) and ev["walks"] and min(ev["largest_push_forward_ns"],
+                                            ev["largest_push_backward_ns"]) >= ns  # fmt: skip
+
+
+def _span(xs: list) -> dict:
+    if not xs:
+        return {"median": None, "range": None}
+    return {"median": statistics.median(xs), "range": [min(xs), max(xs)]}
+
+
+def aggregate(runs: list[dict]) -> dict:
+    walked = [r for r in runs if r["episodes_to_walk"]]
+    last = [r["walk_tests_last_500"] for r in runs if r["walk_tests_last_500"]]
+    return {
+        "runs": len(runs), "walked": len(walked),
+        "episodes_to_walk": _span([r["episodes_to_walk"] for r in walked]),
+        "wall_s_to_walk": _span([r["wall_s_to_walk"] for r in walked]),
+        **{f"{c}_walks": sum(bool(r[c] and r[c]["walks"]) for r in runs) for c in ("result", "final")},
+        **{f"{c}_survives_60": sum(survives(r[c], 60) for r in runs) for c in ("result", "final")},
+        "walk_test_pass_rate_last_500": _span([round(x["passed"] / x["of"], 3) for x in last if x["of"]]),
+    }  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("folders", nargs="+", help="run folders or folders of run folders")
+    ap.add_argument("--json", help="also write the rows and the aggregate to this file")
+    args = ap.parse_args(argv)
+    found = [r for a in args.folders for r in runs_in(Path(a))]
+    if not found:
+        raise SystemExit(f"no run folders (with episodes.csv) under {args.folders}")
+    runs = [read_run(r) for r in found]
+    print("| run | seed | episodes | first walk (episodes) | wall s to it | result walks | "
+          "result speed (m/s) | result pushes (N s) | final walks | final speed (m/s) | "
+          "final pushes (N s) | walk tests passed, last 500 episodes |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in runs:
+        to_walk = r["episodes_to_walk"] or ("not yet" if not r["done"] else "no")
+        last = r["walk_tests_last_500"]
+        last = f"{last['passed']}/{last['of']}" if last else ""
+        print(f"| {r['run']} | {r['seed']} | {r['episodes']}{'' if r['done'] else ' (running)'} | "
+              f"{to_walk} | {r['wall_s_to_walk'] if r['episodes_to_walk'] else ''} | "
+              f"{_controller(r['result'])} | {_controller(r['final'])} | "
+              f"{last} |")  # fmt: skip
+    agg = aggregate(runs)
+    e, w = agg["episodes_to_walk"], agg["wall_s_to_walk"]
+    print(f"\n{agg['walked']}/{agg['runs']} walked; episodes to the first walk: median "
+          f"{e['median']}, range {e['range']}; wall s: median {w['median']}, range {w['range']}; "
+          f"result walks {agg['result_walks']}/{agg['runs']}, survives +-60 N s "
+          f"{agg['result_survives_60']}/{agg['runs']}; final walks {agg['final_walks']}/"
+          f"{agg['runs']}, survives +-60 N s {agg['final_survives_60']}/{agg['runs']}")  # fmt: skip
+    if args.json:
+        Path(args.json).write_text(json.dumps({"runs": runs, "aggregate": agg}, indent=1))
+    print(json.dumps(agg))
+    return agg
+
+
+if __name__ == "__main__":
+    main()

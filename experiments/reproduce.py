@@ -1,0 +1,127 @@
+"""Regenerate the numbers and figures the docs publish, one named step each.
+
+    python experiments/reproduce.py --list             # the steps, their commands, their docs
+    python experiments/reproduce.py taga_gait speed    # some steps
+    python experiments/reproduce.py --all              # every step (hours: PPO is most of it)
+    python experiments/reproduce.py --all --dry-run    # print the commands only
+
+Each step runs the commands the docs cite, in order, from the repository root, into
+``reproduce/<step>/`` (logs in ``reproduce/<step>.log``); its last stdout line (the
+recipes' JSON) is collected into ``reproduce/summary.json``. A step whose output
+folder already holds a finished run is resumed or skipped by the recipe's own rules, so
+an interrupted reproduction is continued by running the same command again.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = "reproduce"
+PY = sys.executable
+
+# step -> (the doc it feeds, [commands]); {out} is the step's folder
+STEPS: dict[str, tuple[str, list[str]]] = {
+    "taga_gait": ("docs/physics.md (Taga's gait), README", [
+        "experiments/walk.py experiment=taga_gait hydra.run.dir={out}/taga",
+    ]),
+    "learning": ("docs/learning.md (ten seeds, both algorithms)", [
+        "experiments/train.py -m experiment=learning_ten_seeds hydra.sweep.dir={out}/cpg_actor_critic",
+        "experiments/train.py -m experiment=learning_ten_seeds algo=cpg_nac hydra.sweep.dir={out}/cpg_nac",
+        "experiments/summarize.py {out}/cpg_actor_critic --json {out}/cpg_actor_critic.json",
+        "experiments/summarize.py {out}/cpg_nac --json {out}/cpg_nac.json",
+    ]),
+    "cmaes": ("docs/learning.md (the CMA-ES yardstick)", [
+        "experiments/train_cmaes.py -m experiment=cmaes_ten_seeds hydra.sweep.dir={out}/bullet",
+        "experiments/summarize.py {out}/bullet --json {out}/bullet.json",
+    ]),
+    "robustness": ("docs/robustness.md (Taga's gains)", [
+        "experiments/robustness.py actor.preset=taga hydra.run.dir={out}/taga",
+    ]),
+    "ppo": ("docs/results.md (PPO rows)", [
+        "experiments/train_ppo.py -m experiment=ppo_five_seeds hydra.sweep.dir={out}/torque_paper",
+        "experiments/train_ppo.py -m experiment=ppo_five_seeds env.reward.preset=locomotion "
+        "hydra.sweep.dir={out}/torque_locomotion",
+        "experiments/train_ppo.py -m experiment=ppo_five_seeds ppo.env=cpg ppo.episodes=3000 "
+        "hydra.sweep.dir={out}/cpg",
+    ]),
+    "compare": ("docs/results.md (the table and the curves)", [
+        "experiments/compare.py reproduce/learning/cpg_actor_critic reproduce/learning/cpg_nac "
+        "reproduce/cmaes/bullet reproduce/ppo/torque_paper reproduce/ppo/torque_locomotion "
+        "reproduce/ppo/cpg --out {out}",
+    ]),
+    "speed": ("docs/speed.md (throughput, both backends)", [
+        "benchmarks/bench.py",
+        "benchmarks/profile_episode.py --backend native",
+        "benchmarks/profile_episode.py --backend bullet",
+    ]),
+    "ngnet": ("docs/ngnet.md (accuracy, the critic in more dimensions)", [
+        "benchmarks/bench_ngnet.py",
+        "benchmarks/ngnet_dims.py --production fixed",
+        "benchmarks/ngnet_dims.py --production neighbour",
+    ]),
+    "first_episodes": ("docs/learning.md (where the first episodes go)", [
+        "benchmarks/gradient_quality.py --episodes 500",
+    ]),
+}  # fmt: skip
+
+
+def commands(step: str) -> list[list[str]]:
+    out = f"{OUT}/{step}"
+    return [[PY, *shlex.split(c.format(out=out))] for c in STEPS[step][1]]
+
+
+def run_step(step: str, dry: bool) -> dict:
+    (ROOT / OUT).mkdir(exist_ok=True)
+    results = []
+    for cmd in commands(step):
+        print(" ".join(shlex.quote(c) for c in cmd[1:]), flush=True)
+        if dry:
+            continue
+        t0 = time.perf_counter()
+        with open(ROOT / OUT / f"{step}.log", "a") as log:
+            proc = subprocess.run(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=log, text=True)
+        lines = proc.stdout.strip().splitlines()
+        results.append({"command": cmd[1:], "rc": proc.returncode,
+                        "wall_s": round(time.perf_counter() - t0, 1),
+                        "last_line": lines[-1] if lines else ""})  # fmt: skip
+        if proc.returncode != 0:
+            print(f"  failed (rc {proc.returncode}); see {OUT}/{step}.log", flush=True)
+            break
+    return {"doc": STEPS[step][0], "results": results}
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("steps", nargs="*", help=f"of {list(STEPS)}")
+    ap.add_argument("--all", action="store_true", help="every step, in the order listed")
+    ap.add_argument("--list", action="store_true", help="list the steps and their commands")
+    ap.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
+    args = ap.parse_args(argv)
+    if args.list:
+        for name, (doc, cmds) in STEPS.items():
+            print(f"{name}: {doc}")
+            for c in cmds:
+                print(f"    python {c.format(out=f'{OUT}/{name}')}")
+        return
+    steps = list(STEPS) if args.all else args.steps
+    unknown = [s for s in steps if s not in STEPS]
+    if unknown or not steps:
+        ap.error(f"unknown steps {unknown}; choose from {list(STEPS)} or --all" if unknown
+                 else "name a step, or --all / --list")  # fmt: skip
+    summary_path = ROOT / OUT / "summary.json"
+    summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
+    for step in steps:
+        summary[step] = run_step(step, args.dry_run)
+        if not args.dry_run:
+            summary_path.write_text(json.dumps(summary, indent=1))
+
+
+if __name__ == "__main__":
+    main()
