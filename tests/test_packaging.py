@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -14,9 +15,16 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_a_wheel_trains_from_an_empty_folder(tmp_path):
-    wheels = tmp_path / "wheels"
+    wheels, src = tmp_path / "wheels", tmp_path / "src"
+    # a copy of the tracked sources: the build writes build/ and *.egg-info/ beside them
+    files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True,
+                           check=True).stdout.split()  # fmt: skip
+    for name in files:
+        if (ROOT / name).is_file():
+            (src / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / name, src / name)
     subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation",
-                    "-w", str(wheels), str(ROOT)], check=True, capture_output=True, timeout=300)  # fmt: skip
+                    "-w", str(wheels), str(src)], check=True, capture_output=True, timeout=300)  # fmt: skip
     (wheel,) = wheels.glob("cpgrl-*.whl")
     with zipfile.ZipFile(wheel) as z:
         names = z.namelist()

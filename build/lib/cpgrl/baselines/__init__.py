@@ -1,1 +1,0 @@
-"""Baselines on the same robot: CMA-ES over the feedback gains."""

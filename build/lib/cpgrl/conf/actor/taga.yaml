@@ -1,3 +1,0 @@
-# Initial feedback gains (cpgrl.cpg.feedback.ActorConfig).
-preset: taga
-seed: ${seed}

@@ -1,2 +1,0 @@
-# torchrl's CSVLogger: one file per scalar under <run>/logs (besides episodes.csv)
-backend: csv

@@ -1,2 +1,0 @@
-# torchrl's MLFlowLogger, a file store under <run>/logs (pip install mlflow)
-backend: mlflow
