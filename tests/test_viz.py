@@ -21,3 +21,36 @@ def test_gif_frame_delays_are_one_over_fps(tmp_path, fps):
             delays.append(im.info["duration"])
     assert len(delays) == 4
     assert delays == [pytest.approx(1000.0 / fps, abs=5.0)] * 4  # GIF's 10 ms resolution
+
+
+def test_a_long_walk_wraps_into_rows_of_readable_width(tmp_path):
+    """A 26 m walk on an 8 m row: four rows, an image about 1100 px wide (one strip was
+    over 3000 px), the legs in the legend."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from cpgrl.viz import gait
+
+    t = np.arange(0, 20.0, 0.03)
+    x = 1.3 * t
+    traj = {"time": t, "hip_pos": np.stack([x, np.full_like(x, 1.0)], -1),
+            "theta": np.zeros((len(t), 4))}  # fmt: skip
+    calls = []
+    real = gait.plt.subplots
+
+    def spy(*a, **k):
+        fig, axes = real(*a, **k)
+        calls.append(axes)
+        return fig, axes
+
+    gait.plt.subplots = spy
+    try:
+        path = gait.stick_figure(traj, tmp_path / "g.png", title="x" * 300)
+    finally:
+        gait.plt.subplots = real
+    (axes,) = calls
+    assert axes.shape == (4, 1)  # (26 m + 0.6 m of margin) / 8 m
+    labels = [t.get_text() for t in axes[0, 0].get_legend().get_texts()]
+    assert labels == ["right leg", "left leg", "hip path", "ground"]
+    with Image.open(path) as im:
+        assert 900 < im.size[0] < 1400

@@ -66,7 +66,8 @@ def survives(ev: dict | None, ns: float) -> bool:
 def _span(xs: list) -> dict:
     if not xs:
         return {"median": None, "range": None}
-    return {"median": statistics.median(xs), "range": [min(xs), max(xs)]}
+    med = statistics.median(xs)
+    return {"median": round(med, 3) if isinstance(med, float) else med, "range": [min(xs), max(xs)]}
 
 
 def aggregate(runs: list[dict]) -> dict:
