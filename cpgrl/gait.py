@@ -1,6 +1,6 @@
 """Gait measures and the walk criterion: one definition, used everywhere.
 
-Measures follow the model spec (``taga_biped.md`` section 6): mean forward speed over the
+Measures follow the model spec (``docs/spec/taga_biped.md`` section 6): mean forward speed over the
 second half of a run, stride period and length from touchdown to touchdown of the same
 foot, duty factor, hip height range.
 """

@@ -1,7 +1,7 @@
 """The linear actor of the CPG-actor-critic: ``u = W_act y + Feed(S; a)``.
 
 Sato, Nakamura & Ishii (2002) eq. (5) with the structured feedback of eq. (10) (model spec
-``taga_biped.md`` section 4): eight gains ``a1..a8`` feed the flexor neurons, the
+``docs/spec/taga_biped.md`` section 4): eight gains ``a1..a8`` feed the flexor neurons, the
 extensors get the negative. ``W_act`` (12x12, zero by default, optionally learnable) is the
 paper's named future work: learning the CPG's internal weights.
 """

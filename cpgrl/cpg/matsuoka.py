@@ -1,6 +1,6 @@
 """Matsuoka's neural oscillator with adaptation, as pure functions.
 
-Taga, Yamaguchi & Shimizu (1991) eqs. (1)-(3); model spec ``taga_biped.md`` section 3:
+Taga, Yamaguchi & Shimizu (1991) eqs. (1)-(3); model spec ``docs/spec/taga_biped.md`` section 3:
 
     tau_i  du_i/dt = -u_i + sum_j w_ij y_j - beta v_i + u0 + Feed_i
     tau'_i dv_i/dt = -v_i + y_i,        y_i = max(0, u_i)

@@ -22,7 +22,7 @@ CPG_PARAMS = ("w", "tau", "tau_adapt", "beta", "u0")
 
 @dataclass
 class CPGConfig:
-    """Constants of the basic CPG (spec ``taga_biped.md`` section 3; Taga's values).
+    """Constants of the basic CPG (spec ``docs/spec/taga_biped.md`` section 3; Taga's values).
 
     Args:
         u0: tonic drive ``I^bias`` (5.5 walks; the gait speeds up as it rises).

@@ -9,7 +9,7 @@ MDP (one RL step = ``n_substeps`` physics steps of ``physics.dt``, the action he
 
 * **Action** ``"action"``, shape ``(*batch, 6)``: model torques ``(Tr1 .. Tr6)`` in N m,
   right hip, left hip, right knee, left knee, right ankle, left ankle (spec
-  ``taga_biped.md`` section 2; positive increases the angle it acts on). The ankle
+  ``docs/spec/taga_biped.md`` section 2; positive increases the angle it acts on). The ankle
   torques act only on a stance shank. Values are clamped to ``torque_limits``; a wrong
   shape or a non-finite value raises ``ValueError``.
 * **Observation** (each its own key; angles from vertical, positive = distal end behind):

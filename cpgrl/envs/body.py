@@ -1,6 +1,6 @@
 """Taga's (1991) five-link planar biped: its constants and its state layouts, named once.
 
-Everything here is the model spec's (``taga_biped.md`` sections 1 and 5) in SI units, in
+Everything here is the model spec's (``docs/spec/taga_biped.md`` sections 1 and 5) in SI units, in
 cpgrl's angle convention: ``theta`` is a segment's angle **from the vertical**, positive
 when its distal end is behind its proximal end (the CPG-actor-critic paper's theta; the
 spec's reference data use ``th = theta + pi/2``).

@@ -10,7 +10,7 @@ import numpy as np
 
 from cpgrl.envs.body import REFERENCE_Q0
 
-# Torque table (spec taga_biped.md section 2): (T^I, T^E) per joint, flexor then extensor.
+# Torque table (spec docs/spec/taga_biped.md section 2): (T^I, T^E) per joint, flexor then extensor.
 TORQUE_GAINS = (
     (15.0, 85.0),
     (15.0, 85.0),

@@ -2,7 +2,7 @@
 
 :class:`BipedClient` owns one PyBullet client (``bullet_client.BulletClient`` in
 ``DIRECT`` mode) and is the only place cpgrl calls pybullet. It applies the model's
-forces that PyBullet does not provide itself (model spec ``taga_biped.md`` section 2):
+forces that PyBullet does not provide itself (model spec ``docs/spec/taga_biped.md`` section 2):
 
 * the ground: an anchored spring-damper at each point foot, acting only below the
   terrain's height (z = 0 on flat ground, the spec's model to the bit);

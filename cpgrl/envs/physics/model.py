@@ -1,5 +1,5 @@
 """The spec's force model of Taga's biped, compiled: one implementation shared by every
-physics backend (model spec ``taga_biped.md`` section 2).
+physics backend (model spec ``docs/spec/taga_biped.md`` section 2).
 
 :func:`model_forces` takes the state in the generalized coordinates
 ``q = (hip x, hip z, theta_thigh_r, theta_thigh_l, theta_shank_r, theta_shank_l)`` (theta
