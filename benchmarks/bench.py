@@ -131,6 +131,7 @@ def critic_rates(seconds: float) -> dict:
 
     z = torch.randn(167, n_in, generator=g, dtype=torch.float64)
     r = torch.rand(167, generator=g, dtype=torch.float64)
+    online_em.td_pass(critic.net, z, r, z[-1], 0.985, 10)  # compiled, warm
     k, t0 = 0, time.perf_counter()
     while time.perf_counter() - t0 < seconds:
         online_em.td_pass(critic.net, z, r, z[-1], 0.985, 10)

@@ -215,7 +215,7 @@ def test_sine_to_one_percent():
 
 
 def test_2d_function_10k_samples():
-    """Measured (experiments/bench_ngnet.py): nMSE 0.021 after 10k samples."""
+    """Measured (benchmarks/bench_ngnet.py): nMSE 0.021 after 10k samples."""
     net = NGnet(2, 1, NGnetConfig(init_width=0.1))
     net.update_many(*noisy_2d(10_000))
     grid = grid_2d()
