@@ -28,3 +28,14 @@ def test_the_pattern_finds_the_readmes_commands():
     """The check above is only as good as its pattern: it must see the README's own."""
     found = COMMAND.findall((ROOT / "README.md").read_text())
     assert "experiments/train.py" in found
+
+
+def test_the_module_list_is_the_package():
+    """docs/architecture.md lists every module of the package, and only existing files
+    (the recipes moved into cpgrl/recipes/ once and the list kept the old paths)."""
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    listed = set(re.findall(r"^\| `([\w/]+\.py)` \| \d+ \|", text, re.M))
+    package = {p.relative_to(ROOT).as_posix() for p in (ROOT / "cpgrl").rglob("*.py")
+               if p.name != "__init__.py" or p.parent.name == "cpgrl"}  # fmt: skip
+    assert package - listed == set(), "modules missing from docs/architecture.md"
+    assert {p for p in listed if not (ROOT / p).is_file()} == set(), "listed but absent"
