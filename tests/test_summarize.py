@@ -36,7 +36,8 @@ def fake_run(folder: Path, walk_at: int | None, n: int = 6, seed: int = 0, **sum
 
 def test_summary_counts_episodes_to_walk(tmp_path):
     fake_run(tmp_path / "sweep" / "s0", walk_at=3, seed=0, result=ev(True, 60, 80),
-             final=ev(True, 40, 60), walk_tests_last_500={"passed": 3, "of": 4})  # fmt: skip
+             final=ev(True, 40, 60), walk_tests_last_500={"passed": 3, "of": 4},
+             settled={"episode": 5})  # fmt: skip
     fake_run(tmp_path / "sweep" / "s1", walk_at=1, seed=1, result=ev(True, 100, 60),
              final=ev(False, 0, 0), walk_tests_last_500={"passed": 1, "of": 2})  # fmt: skip
     fake_run(tmp_path / "sweep" / "s2", walk_at=None, seed=2)
@@ -49,11 +50,13 @@ def test_summary_counts_episodes_to_walk(tmp_path):
         "wall_s_to_walk": {"median": 1.5, "range": [1.0, 2.0]},
         "result_walks": 2, "final_walks": 1, "result_survives_60": 2, "final_survives_60": 0,
         "walk_test_pass_rate_last_500": {"median": 0.625, "range": [0.5, 0.75]},
+        "settled_episode": {"median": 5, "range": [5, 5]},
     }  # fmt: skip
     table = proc.stdout.splitlines()
     s0 = next(line for line in table if line.startswith("| s0 "))
-    # 4 episodes to walk, 4 x 0.5 s wall; the result and the final controller; 3 of 4 tests
-    assert "| 6 | 4 | 2.0 | yes | 1.00 | +60 / -80 | yes | 1.00 | +40 / -60 | 3/4 |" in s0
+    # 4 episodes to walk, 4 x 0.5 s wall; the result and the final controller; 3 of 4
+    # tests; settled at episode 5
+    assert "| 6 | 4 | 2.0 | yes | 1.00 | +60 / -80 | yes | 1.00 | +40 / -60 | 3/4 | 5 |" in s0
 
 
 def test_reproduce_lists_runnable_commands():

@@ -3,6 +3,8 @@
 #   python experiments/train_cmaes.py -m experiment=cmaes_ten_seeds
 defaults:
   - override /hydra/launcher: joblib
+env:
+  backend: native  # the published runs (env.backend=bullet: PyBullet, 2-3x slower; docs/learning.md compares them)
 cmaes:
   episodes: 3000
 hydra:

@@ -5,6 +5,8 @@
 #   python experiments/train.py -m experiment=learning_ten_seeds algo=cpg_nac
 defaults:
   - override /hydra/launcher: joblib
+env:
+  backend: native  # the published runs (env.backend=bullet: PyBullet, 2-3x slower; docs/learning.md compares them)
 algo:
   stop_when_settled: false
 video:

@@ -6,7 +6,9 @@ Each argument is a run folder or a folder of run folders (a Hydra multirun). One
 run: seed, episodes run, episodes and training wall seconds to the first passed walk
 test, then for the result and the final controller (the evaluation protocol of
 ``cpgrl.evaluate``): whether it walks, its speed over the 30 s run and the largest hip
-push it survives each way, and the walk tests passed over the run's last 500 episodes.
+push it survives each way, the walk tests passed over the run's last 500 episodes, and the
+episode at which the result settled (held for ``algo.settle_after`` walk tests: where a
+run with ``algo.stop_when_settled=true``, the default, ends).
 A run still in progress is read from its episodes.csv. Below the table: counts, medians
 and ranges; the last stdout line is the same aggregate as one JSON object.
 """
@@ -46,6 +48,7 @@ def read_run(run: Path) -> dict:
         "result": summary.get("result"),
         "final": summary.get("final"),
         "walk_tests_last_500": summary.get("walk_tests_last_500"),
+        "settled_episode": (summary.get("settled") or {}).get("episode"),
     }
 
 
@@ -80,6 +83,7 @@ def aggregate(runs: list[dict]) -> dict:
         **{f"{c}_walks": sum(bool(r[c] and r[c]["walks"]) for r in runs) for c in ("result", "final")},
         **{f"{c}_survives_60": sum(survives(r[c], 60) for r in runs) for c in ("result", "final")},
         "walk_test_pass_rate_last_500": _span([round(x["passed"] / x["of"], 3) for x in last if x["of"]]),
+        "settled_episode": _span([r["settled_episode"] for r in runs if r["settled_episode"]]),
     }  # fmt: skip
 
 
@@ -94,8 +98,8 @@ def main(argv: list[str] | None = None) -> dict:
     runs = [read_run(r) for r in found]
     print("| run | seed | episodes | first walk (episodes) | wall s to it | result walks | "
           "result speed (m/s) | result pushes (N s) | final walks | final speed (m/s) | "
-          "final pushes (N s) | walk tests passed, last 500 episodes |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "final pushes (N s) | walk tests passed, last 500 episodes | settled (episode) |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in runs:
         to_walk = r["episodes_to_walk"] or ("not yet" if not r["done"] else "no")
         last = r["walk_tests_last_500"]
@@ -103,7 +107,7 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"| {r['run']} | {r['seed']} | {r['episodes']}{'' if r['done'] else ' (running)'} | "
               f"{to_walk} | {r['wall_s_to_walk'] if r['episodes_to_walk'] else ''} | "
               f"{_controller(r['result'])} | {_controller(r['final'])} | "
-              f"{last} |")  # fmt: skip
+              f"{last} | {r['settled_episode'] or ''} |")  # fmt: skip
     agg = aggregate(runs)
     e, w = agg["episodes_to_walk"], agg["wall_s_to_walk"]
     print(f"\n{agg['walked']}/{agg['runs']} walked; episodes to the first walk: median "
