@@ -28,23 +28,47 @@ PY = sys.executable
 
 # step -> (the doc it feeds, [commands]); {out} is the step's folder
 STEPS: dict[str, tuple[str, list[str]]] = {
-    "taga_gait": ("docs/physics.md (Taga's gait), README", [
+    "taga_gait": ("docs/physics.md (Taga's gait), docs/speed.md (both backends), README", [
         "experiments/walk.py experiment=taga_gait hydra.run.dir={out}/taga",
+        "experiments/walk.py experiment=taga_gait env.backend=native hydra.run.dir={out}/taga_native",
+        "experiments/walk.py actor=zero duration_s=20 hydra.run.dir={out}/zero",
+        "experiments/walk.py actor=zero duration_s=20 env.backend=native hydra.run.dir={out}/zero_native",
     ]),
-    "learning": ("docs/learning.md (ten seeds, both algorithms)", [
+    "learning": ("docs/learning.md (ten seeds of cpg_actor_critic, five of cpg_nac)", [
         "experiments/train.py -m experiment=learning_ten_seeds hydra.sweep.dir={out}/cpg_actor_critic",
-        "experiments/train.py -m experiment=learning_ten_seeds algo=cpg_nac hydra.sweep.dir={out}/cpg_nac",
+        "experiments/train.py -m experiment=learning_ten_seeds algo=cpg_nac "
+        "\"hydra.sweeper.params.seed='0,1,2,3,4'\" hydra.sweep.dir={out}/cpg_nac",
         "experiments/summarize.py {out}/cpg_actor_critic --json {out}/cpg_actor_critic.json",
         "experiments/summarize.py {out}/cpg_nac --json {out}/cpg_nac.json",
     ]),
-    "cmaes": ("docs/learning.md (the CMA-ES yardstick)", [
-        "experiments/train_cmaes.py -m experiment=cmaes_ten_seeds hydra.sweep.dir={out}/bullet",
+    "cmaes": ("docs/learning.md (the CMA-ES yardstick, both backends)", [
+        "experiments/train_cmaes.py -m experiment=cmaes_ten_seeds hydra.sweep.dir={out}/native",
+        "experiments/train_cmaes.py -m experiment=cmaes_ten_seeds env.backend=bullet "
+        "\"hydra.sweeper.params.seed='0,1,2,3,4'\" hydra.sweep.dir={out}/bullet",
+        "experiments/summarize.py {out}/native --json {out}/native.json",
         "experiments/summarize.py {out}/bullet --json {out}/bullet.json",
     ]),
-    "robustness": ("docs/robustness.md (Taga's gains)", [
-        "experiments/robustness.py actor.preset=taga hydra.run.dir={out}/taga",
+    "backends": ("docs/learning.md (learning on PyBullet against native, five seeds)", [
+        "experiments/train.py -m experiment=learning_ten_seeds env.backend=bullet algo.stop_on_walk=true "
+        "\"hydra.sweeper.params.seed='0,1,2,3,4'\" hydra.sweep.dir={out}/bullet",
+        "experiments/summarize.py {out}/bullet --json {out}/bullet.json",
     ]),
-    "ppo": ("docs/results.md (PPO rows)", [
+    "w_act": ("docs/learning.md (learning the CPG's own weights)", [
+        "experiments/train.py -m experiment=learning_ten_seeds actor.learn_w_act=true "
+        "algo.stop_when_settled=true \"hydra.sweeper.params.seed='0,1,2,3,4'\" hydra.sweep.dir={out}/from_zero",
+        "experiments/summarize.py {out}/from_zero --json {out}/from_zero.json",
+    ]),
+    "robustness": ("docs/robustness.md (Taga's gains, a CMA-ES and two learned results)", [
+        "experiments/robustness.py actor.preset=taga hydra.run.dir={out}/taga",
+        "experiments/robustness.py actor.preset=taga env.backend=native hydra.run.dir={out}/taga_native",
+        "experiments/robustness.py from_run=reproduce/cmaes/native/seed0 controller=result "
+        "hydra.run.dir={out}/cmaes_seed0",
+        "experiments/robustness.py from_run=reproduce/learning/cpg_actor_critic/seed0 controller=result "
+        "hydra.run.dir={out}/cac_seed0",
+        "experiments/robustness.py from_run=reproduce/learning/cpg_actor_critic/seed1 controller=result "
+        "hydra.run.dir={out}/cac_seed1",
+    ]),
+    "ppo": ("docs/results.md (PPO rows: not yet run on the current code)", [
         "experiments/train_ppo.py -m experiment=ppo_five_seeds hydra.sweep.dir={out}/torque_paper",
         "experiments/train_ppo.py -m experiment=ppo_five_seeds env.reward.preset=locomotion "
         "hydra.sweep.dir={out}/torque_locomotion",
@@ -53,13 +77,13 @@ STEPS: dict[str, tuple[str, list[str]]] = {
     ]),
     "compare": ("docs/results.md (the table and the curves)", [
         "experiments/compare.py reproduce/learning/cpg_actor_critic reproduce/learning/cpg_nac "
-        "reproduce/cmaes/bullet reproduce/ppo/torque_paper reproduce/ppo/torque_locomotion "
-        "reproduce/ppo/cpg --out {out}",
+        "reproduce/cmaes/native --out {out}",
     ]),
-    "speed": ("docs/speed.md (throughput, both backends)", [
+    "speed": ("docs/speed.md (throughput, both backends), docs/results.md (PPO throughput)", [
         "benchmarks/bench.py",
         "benchmarks/profile_episode.py --backend native",
         "benchmarks/profile_episode.py --backend bullet",
+        "benchmarks/bench_ppo.py --batches 1 --envs 1 16",
     ]),
     "ngnet": ("docs/ngnet.md (accuracy, the critic in more dimensions)", [
         "benchmarks/bench_ngnet.py",
