@@ -299,3 +299,36 @@ def test_the_cluster_path_runs_through_submitit_locally(tmp_path):
     out = subprocess.run([sys.executable, str(ROOT / "experiments" / "summarize.py"), str(tmp_path)],
                          capture_output=True, text=True, check=True).stdout  # fmt: skip
     assert json.loads(out.strip().splitlines()[-1])["runs"] == 2
+
+
+def test_a_second_process_in_a_running_runs_folder_is_refused(tmp_path):
+    """A resume started while the run still runs (the run's own process holds the
+    folder's lock) is refused by name and changes nothing; once the holder is gone (here
+    killed with SIGKILL) the same resume goes ahead."""
+    import signal
+    import time
+
+    out = tmp_path / "run"
+    holder = subprocess.Popen([sys.executable, "-c",
+                               "import sys, time; from pathlib import Path; "
+                               "from cpgrl.recipes.runfolder import claim; "
+                               f"claim(Path({str(out)!r})); print('held', flush=True); time.sleep(60)"],
+                              stdout=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        # (train.log is Hydra's job log: it records the refused attempt)
+        before = sorted(p.name for p in out.iterdir() if p.name != "train.log")
+        proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "train.py"), "algo.episodes=2",
+                               f"hydra.run.dir={out}"], capture_output=True, text=True)  # fmt: skip
+        assert proc.returncode != 0
+        assert f"is in use by a running process (pid {holder.pid})" in proc.stderr
+        assert sorted(p.name for p in out.iterdir() if p.name != "train.log") == before
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait()
+    time.sleep(0.1)
+    proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "train.py"), "algo.episodes=2",
+                           "env.backend=native", f"hydra.run.dir={out}"],
+                          capture_output=True, text=True)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert (out / "summary.json").is_file()

@@ -11,6 +11,7 @@ each key). Every start is recorded in ``invocations.jsonl``.
 from __future__ import annotations
 
 import datetime
+import fcntl
 import json
 import math
 import os
@@ -82,8 +83,35 @@ def existing_run_files(out: Path) -> list[str]:
     return [name for name in RUN_FILES if (out / name).exists()]
 
 
-def check_fresh(out: Path) -> None:
-    """Refuse a fresh start into a folder that already holds a run."""
+_CLAIMS: dict[str, object] = {}  # run folder -> the open lock file this process holds
+
+
+def claim(out: Path) -> None:
+    """Hold ``<out>/.lock`` (an exclusive ``flock``) for the rest of this process, or refuse:
+    two processes in one run folder (a resume started while the run still runs) would
+    both write its logs and checkpoints. The kernel drops the lock when the process ends,
+    a SIGKILL included, so a killed run never leaves its folder locked."""
+    key = str(Path(out).resolve())
+    if key in _CLAIMS:
+        return
+    Path(out).mkdir(parents=True, exist_ok=True)
+    f = open(Path(out) / ".lock", "a+")
+    try:
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        f.seek(0)
+        holder = f.read().strip() or "another process"
+        f.close()
+        raise RunError(f"{out} is in use by a running process (pid {holder}): wait for it to end "
+                       "(or stop it) before resuming, or give another hydra.run.dir") from None  # fmt: skip
+    f.seek(0)
+    f.truncate()
+    f.write(str(os.getpid()))
+    f.flush()
+    _CLAIMS[key] = f
+
+
+def _refuse_if_run(out: Path) -> None:
     found = existing_run_files(out)
     if found:
         raise RunError(
@@ -91,6 +119,14 @@ def check_fresh(out: Path) -> None:
             f"'resume=true hydra.run.dir={out}', or give a new hydra.run.dir (or delete the "
             "folder) to start afresh"
         )
+
+
+def check_fresh(out: Path) -> None:
+    """Refuse a fresh start into a folder that already holds a run or is in use, then
+    hold it (:func:`claim`; checked again once held, for a start racing this one)."""
+    _refuse_if_run(out)
+    claim(out)
+    _refuse_if_run(out)
 
 
 def _plain(node):
@@ -314,6 +350,7 @@ def start_run(out: Path, dcfg: DictConfig, schema: type, method: str,
         return run_config(dcfg), dcfg, None, {}
     run_dcfg, changed = resumed_config(out, dcfg, resumable)
     cfg = run_config(run_dcfg, schema)
+    claim(out)
     try:
         saved = checkpoint.load_latest(out / "checkpoint.pt", method)
     except checkpoint.CheckpointError as err:
