@@ -16,6 +16,7 @@ line is one JSON object.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -45,12 +46,10 @@ def rates(interval_ms: int, envs: int, batches: int) -> dict:
     for _ in range(batches):
         next(it)
     collect = batches * fpb / (time.perf_counter() - t0)
-    run_ppo(state, env_cfg, cpg_cfg, PPOConfig(**{**cfg.__dict__, "frames": fpb}))  # warm
+    run_ppo(state, env_cfg, cpg_cfg, dataclasses.replace(cfg, frames=fpb))  # warm
     state.wall_s = 0.0
     t0 = time.perf_counter()
-    out = run_ppo(
-        state, env_cfg, cpg_cfg, PPOConfig(**{**cfg.__dict__, "frames": (batches + 1) * fpb})
-    )
+    out = run_ppo(state, env_cfg, cpg_cfg, dataclasses.replace(cfg, frames=(batches + 1) * fpb))
     train = (out["frames"] - fpb) / (time.perf_counter() - t0)
     state.collector.shutdown()
     return {"interval_ms": interval_ms, "envs": envs, "frames_per_batch": fpb,

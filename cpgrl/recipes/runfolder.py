@@ -91,11 +91,11 @@ def claim(out: Path) -> None:
     two processes in one run folder (a resume started while the run still runs) would
     both write its logs and checkpoints. The kernel drops the lock when the process ends,
     a SIGKILL included, so a killed run never leaves its folder locked."""
-    key = str(Path(out).resolve())
+    key = str(out.resolve())
     if key in _CLAIMS:
         return
-    Path(out).mkdir(parents=True, exist_ok=True)
-    f = open(Path(out) / ".lock", "a+")
+    out.mkdir(parents=True, exist_ok=True)
+    f = open(out / ".lock", "a+")
     try:
         fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
