@@ -79,7 +79,11 @@ class PPOConfig:
         half-range for the MLP policies and in u units for ``cpg`` (the CPG-actor-critic's
         0.5).
     eval_every_frames: the walk test on the deterministic policy after the batch that
-        crosses each multiple of this many frames.
+        crosses each multiple of this many frames; None: 250,000 for ``torque`` (1,250
+        simulated seconds at 5 ms) and 10,000 for ``virtual`` and ``cpg`` (300 simulated
+        seconds at 30 ms, as often in simulated time as the CPG-actor-critic's walk test
+        every 50 episodes of at most 5 s; 250,000 frames would be 1,500 full episodes, and
+        a 3000-episode CPG-PPO run of short falls would see no walk test before its end).
     stop_on_walk: stop at the first passed walk test.
     checkpoint_every: call the checkpoint callback every this many batches.
     """
@@ -101,7 +105,7 @@ class PPOConfig:
     max_grad_norm: float = 0.5
     hidden: int = 64
     init_sigma: float = 0.5
-    eval_every_frames: int = 250_000
+    eval_every_frames: int | None = None
     stop_on_walk: bool = False
     checkpoint_every: int = 5
 
@@ -124,7 +128,15 @@ class PPOConfig:
         check_float("ppo.max_grad_norm", self.max_grad_norm, 0.0, lo_open=True)
         check_int("ppo.hidden", self.hidden, 1)
         check_float("ppo.init_sigma", self.init_sigma, 0.0, lo_open=True)
-        check_int("ppo.eval_every_frames", self.eval_every_frames, 1)
+        if self.eval_every_frames is not None:
+            check_int("ppo.eval_every_frames", self.eval_every_frames, 1)
+
+    @property
+    def eval_interval(self) -> int:
+        """Frames between walk tests (``eval_every_frames``, or the kind's default)."""
+        if self.eval_every_frames is not None:
+            return self.eval_every_frames
+        return 250_000 if self.env == "torque" else 10_000
         check_int("ppo.checkpoint_every", self.checkpoint_every, 1)
 
 
@@ -385,7 +397,7 @@ def run_ppo(state: PPOState, env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, cfg:
                "mean_episode_length_s": float(lengths.mean()) if len(lengths) else float("nan"),
                "mean_episode_return": float(returns.mean()),
                "reward_per_step": float(batch["next", "reward"].mean())}  # fmt: skip
-        if state.frames // cfg.eval_every_frames > before // cfg.eval_every_frames:
+        if state.frames // cfg.eval_interval > before // cfg.eval_interval:
             test_env = frozen_env_factory(cfg.env, config, cpg_cfg, state.norm)(
                 [[]], criterion.duration_s
             )
