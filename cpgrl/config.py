@@ -131,7 +131,7 @@ class TrainRunConfig:
     evaluation: EvalConfig = field(default_factory=EvalConfig)
     seed: int = 0
     resume: bool = False
-    torch_threads: int = 1
+    torch_threads: int = 1  # torch and the native physics kernel (set_threads)
 
     def __post_init__(self):
         check_run(self)
@@ -149,7 +149,7 @@ class CMAESRunConfig:
     evaluation: EvalConfig = field(default_factory=EvalConfig)
     video: VideoConfig = field(default_factory=lambda: VideoConfig(enabled=False))
     seed: int = 0
-    torch_threads: int = 1
+    torch_threads: int = 1  # torch and the native physics kernel (set_threads)
 
     def __post_init__(self):
         check_run(self)
@@ -170,7 +170,7 @@ class PPORunConfig:
     video: VideoConfig = field(default_factory=lambda: VideoConfig(enabled=False))
     seed: int = 0
     resume: bool = False
-    torch_threads: int = 1
+    torch_threads: int = 1  # torch and the native physics kernel (set_threads)
 
     def __post_init__(self):
         check_run(self)

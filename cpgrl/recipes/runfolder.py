@@ -57,6 +57,19 @@ def command_overrides() -> list[str]:
         return []
 
 
+def set_threads(n: int) -> None:
+    """Threads for torch and for the native physics' parallel kernel (numba), both ``n``
+    (capped at numba's pool). Two runs side by side on two cores need 1 each: numba's
+    parallel kernel waits at every call for all its threads, and a thread descheduled by
+    the other run's work made PPO-torque at 16 sub-envs 12x slower (410 frames per second
+    against 5,014 alone, 2026-12-18)."""
+    import numba
+    import torch
+
+    torch.set_num_threads(n)
+    numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
+
+
 def write_atomic(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file and a rename: a kill leaves
     the old file or the new one, never a part."""

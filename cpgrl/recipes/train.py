@@ -33,7 +33,6 @@ import time
 from pathlib import Path
 
 import hydra
-import torch
 from omegaconf import DictConfig
 
 from cpgrl import checkpoint  # noqa: E402
@@ -53,6 +52,7 @@ from cpgrl.recipes.runfolder import (  # noqa: E402
     record_invocation,
     run_folder,
     save_config,
+    set_threads,
     start_run,
     to_yaml,
     write_atomic,
@@ -101,7 +101,7 @@ def run(dcfg: DictConfig) -> None:
     out = run_folder()
     ckpt = out / "checkpoint.pt"
     cfg, run_dcfg, saved, changed = start_run(out, dcfg, TrainRunConfig, METHOD, RESUMABLE)
-    torch.set_num_threads(cfg.torch_threads)
+    set_threads(cfg.torch_threads)
 
     # --- build env, actor, critic, optimiser (and restore the checkpoint's state)
     state = build(cfg.env, cfg.cpg, cfg.actor, cfg.critic, cfg.algo, cfg.seed)

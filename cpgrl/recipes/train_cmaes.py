@@ -15,7 +15,6 @@ import csv
 import time
 
 import hydra
-import torch
 from omegaconf import DictConfig
 
 from cpgrl import checkpoint  # noqa: E402
@@ -32,6 +31,7 @@ from cpgrl.recipes.runfolder import (  # noqa: E402
     run_config,
     run_folder,
     save_config,
+    set_threads,
     to_yaml,
 )
 from cpgrl.recipes.walk import run_walk  # noqa: E402
@@ -51,7 +51,7 @@ def main(dcfg: DictConfig) -> None:
 def run(dcfg: DictConfig) -> None:
     t0 = time.perf_counter()
     cfg: CMAESRunConfig = run_config(dcfg)
-    torch.set_num_threads(cfg.torch_threads)
+    set_threads(cfg.torch_threads)
     out = run_folder()
     check_fresh(out)
     save_config(out, dcfg)

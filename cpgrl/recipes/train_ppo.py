@@ -40,6 +40,7 @@ from cpgrl.recipes.runfolder import (  # noqa: E402
     record_invocation,
     run_folder,
     save_config,
+    set_threads,
     start_run,
     to_yaml,
     write_atomic,
@@ -73,7 +74,7 @@ def main(dcfg: DictConfig) -> None:
 def run(dcfg: DictConfig) -> None:
     out = run_folder()
     cfg, run_dcfg, saved, changed = start_run(out, dcfg, PPORunConfig, METHOD, RESUMABLE)
-    torch.set_num_threads(cfg.torch_threads)
+    set_threads(cfg.torch_threads)
 
     # --- build env, policy, value, optimiser (and restore the checkpoint's state)
     state = build(cfg.env, cfg.cpg, cfg.ppo, cfg.seed, cfg.actor)
