@@ -1,7 +1,7 @@
 """PPO's throughput, in frames (PPO steps summed over sub-envs) per wall second, against
 the body's raw physics rate measured in the same run.
 
-    python benchmarks/bench_ppo.py [--batches 2] [--envs 1 16 64] [--intervals 5 10 30]
+    python benchmarks/bench_ppo.py [--batches 2] [--envs 1 16 64] [--intervals 5 10 30] [--threads 1]
 
 For each control interval (ms: physics steps per PPO step) and number of sub-envs, PPO-torque
 as ``experiments/train_ppo.py`` builds it (native backend, VecNorm, TorchRL's collector and
@@ -22,8 +22,6 @@ import sys
 import time
 from pathlib import Path
 
-import torch
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench import physics_rate  # noqa: E402
@@ -32,6 +30,7 @@ from bench_env import raw_rate  # noqa: E402
 from cpgrl.baselines.ppo import PPOConfig, build, frames_per_batch, run_ppo  # noqa: E402
 from cpgrl.cpg.network import CPGConfig  # noqa: E402
 from cpgrl.envs.virtual import VirtualEnvConfig  # noqa: E402
+from cpgrl.recipes.runfolder import set_threads  # noqa: E402
 
 
 def rates(interval_ms: int, envs: int, batches: int) -> dict:
@@ -62,8 +61,14 @@ def main() -> None:
     ap.add_argument("--batches", type=int, default=2)
     ap.add_argument("--envs", type=int, nargs="+", default=[1, 16, 64])
     ap.add_argument("--intervals", type=int, nargs="+", default=[5, 10, 30])
+    ap.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch's and the native kernel's (1: the serial kernel, as the recipes)",
+    )
     args = ap.parse_args()
-    torch.set_num_threads(1)
+    set_threads(args.threads)  # as the recipes do (torch_threads, default 1)
     out = {"raw_pybullet_steps_per_s": round(raw_rate(0.001, 2.0)),
            "native_physics_steps_per_s": round(physics_rate("native", 1, 2.0)), "rows": []}  # fmt: skip
     for ms in args.intervals:

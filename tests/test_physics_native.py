@@ -94,30 +94,33 @@ def test_batched_equals_looped():
         assert np.array_equal(batch.measurements[i], alone[i].measurements[0])
 
 
-def test_one_thread_gives_the_parallel_kernels_result():
-    """``set_threads(1)`` (two runs side by side) changes the parallel kernel's speed, not
-    its arithmetic: the sub-envs are independent, so bitwise the same as two threads."""
-    import numba
+def test_one_thread_runs_the_serial_kernel_with_the_parallel_kernels_result(monkeypatch):
+    """``set_threads(1)`` (two runs side by side) runs the serial kernel at any batch size
+    (numba's OpenMP pool, which slows torch beside a busy process, never starts) and
+    changes no arithmetic: the sub-envs are independent, so bitwise the parallel result."""
     import torch
 
+    from cpgrl.envs.physics import native
     from cpgrl.recipes.runfolder import set_threads
 
+    calls = []
+    for name in ("advance_serial", "advance_parallel"):
+        kernel = getattr(native, name)
+        monkeypatch.setattr(native, name, lambda *a, k=kernel, n=name: calls.append(n) or k(*a))
     torques = np.random.default_rng(3).normal(0, 40, size=(3, 30, 6, 6))
-    before = torch.get_num_threads(), numba.get_num_threads()
+    before = torch.get_num_threads()
     out = []
     try:
-        for n in (1, numba.config.NUMBA_NUM_THREADS):
+        for n in (1, 2):
             set_threads(n)
-            assert torch.get_num_threads() == n and numba.get_num_threads() == n
+            assert torch.get_num_threads() == n
             phys = NativePhysics(6)
             for interval in torques:
                 phys.advance(interval, np.ones(6, dtype=bool))
             out.append(phys.measurements.copy())
-        set_threads(numba.config.NUMBA_NUM_THREADS + 1)  # capped at numba's pool, no error
-        assert numba.get_num_threads() == numba.config.NUMBA_NUM_THREADS
     finally:
-        torch.set_num_threads(before[0])
-        numba.set_num_threads(before[1])
+        set_threads(before)
+    assert calls == ["advance_serial"] * 3 + ["advance_parallel"] * 3
     assert np.array_equal(out[0], out[1])
 
 

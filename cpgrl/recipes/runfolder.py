@@ -58,16 +58,15 @@ def command_overrides() -> list[str]:
 
 
 def set_threads(n: int) -> None:
-    """Threads for torch and for the native physics' parallel kernel (numba), both ``n``
-    (capped at numba's pool). Two runs side by side on two cores need 1 each: numba's
-    parallel kernel waits at every call for all its threads, and a thread descheduled by
-    the other run's work made PPO-torque at 16 sub-envs 12x slower (410 frames per second
-    against 5,014 alone, 2026-12-18)."""
-    import numba
+    """Threads for torch and for the native physics' parallel kernel, both ``n``. Two runs
+    side by side on two cores need 1 each (the default, ``torch_threads``): with 1 the native
+    backend runs its serial kernel (see :func:`cpgrl.envs.physics.native.use_threads`)."""
     import torch
 
+    from cpgrl.envs.physics.native import use_threads
+
     torch.set_num_threads(n)
-    numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
+    use_threads(n)
 
 
 def write_atomic(path: Path, text: str) -> None:

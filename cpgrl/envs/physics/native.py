@@ -278,6 +278,20 @@ def _renamed(fn, name: str):
 advance_serial = njit(cache=True)(_renamed(_advance, "_advance_serial"))
 advance_parallel = njit(cache=True, parallel=True)(_renamed(_advance, "_advance_parallel"))
 PARALLEL_FROM = 4
+_threads = {"parallel": True}
+
+
+def use_threads(n: int) -> None:
+    """``n`` threads for the parallel kernel; ``n = 1``: the serial kernel at every batch
+    size, so numba's OpenMP pool never starts. Its threads spin after each parallel call,
+    and beside another busy process on two cores that made every later torch op of the
+    process 200x slower (a 1024 x 6 ``tanh``: 5.8 ms against 0.026 ms; PPO-torque trained
+    at 410 frames/s against 5,014 alone)."""
+    _threads["parallel"] = n > 1
+    if n > 1:
+        import numba
+
+        numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
 
 
 @njit(cache=True)
@@ -355,7 +369,8 @@ class NativePhysics(PhysicsBase):
         pushing = push is not None and push.overlaps(self.time, len(torques) * self.dt)
         start, duration, force = ((push.start, push.duration, push.force) if push is not None
                                   else self._no_push)  # fmt: skip
-        kernel = advance_parallel if self.n >= PARALLEL_FROM else advance_serial
+        parallel = _threads["parallel"] and self.n >= PARALLEL_FROM
+        kernel = advance_parallel if parallel else advance_serial
         kernel(self._q, self._dq, self._anchor, self.measurements, self.applied,
                        self.hip_mass, self.time, np.asarray(active, dtype=np.bool_),
                        self._valid, torques, start, duration, force, pushing, self._params,
