@@ -68,16 +68,21 @@ STEPS: dict[str, tuple[str, list[str]]] = {
         "experiments/robustness.py from_run=reproduce/learning/cpg_actor_critic/seed1 controller=result "
         "hydra.run.dir={out}/cac_seed1",
     ]),
-    "ppo": ("docs/results.md (PPO rows: not yet run on the current code)", [
+    "ppo": ("docs/results.md (PPO-torque with two rewards, CPG-PPO at two budgets)", [
         "experiments/train_ppo.py -m experiment=ppo_five_seeds hydra.sweep.dir={out}/torque_paper",
         "experiments/train_ppo.py -m experiment=ppo_five_seeds env.reward.preset=locomotion "
         "hydra.sweep.dir={out}/torque_locomotion",
         "experiments/train_ppo.py -m experiment=ppo_five_seeds ppo.env=cpg ppo.episodes=3000 "
-        "hydra.sweep.dir={out}/cpg",
+        "hydra.sweep.dir={out}/cpg_paper",
+        "experiments/train_ppo.py -m experiment=ppo_five_seeds ppo.env=cpg ppo.frames=500000 "
+        "hydra.sweep.dir={out}/cpg_paper_500k",
     ]),
     "compare": ("docs/results.md (the table and the curves)", [
-        "experiments/compare.py reproduce/learning/cpg_actor_critic reproduce/learning/cpg_nac "
-        "reproduce/cmaes/native --out {out}",
+        "experiments/train.py -m experiment=learning_ten_seeds algo.stop_on_walk=true "
+        "hydra.sweep.dir={out}/cac_stop_on_walk",
+        "experiments/compare.py {out}/cac_stop_on_walk reproduce/learning/cpg_nac reproduce/cmaes/native "
+        "reproduce/ppo/torque_paper reproduce/ppo/torque_locomotion reproduce/ppo/cpg_paper "
+        "reproduce/ppo/cpg_paper_500k --out {out}",
     ]),
     "speed": ("docs/speed.md (throughput, both backends), docs/results.md (PPO throughput)", [
         "benchmarks/bench.py",
