@@ -59,6 +59,32 @@ def test_summary_counts_episodes_to_walk(tmp_path):
     assert "| 6 | 4 | 2.0 | yes | 1.00 | +60 / -80 | yes | 1.00 | +40 / -60 | 3/4 | 5 |" in s0
 
 
+def test_a_ppo_run_is_counted_from_its_batch_rows(tmp_path):
+    """PPO's rows are batches with counts since the start: the first walk is the batch
+    row where the walk test passed (episodes 240, wall 30.5 s, 3,000 frames x 5 ms)."""
+    run = tmp_path / "ppo" / "seed0"
+    run.mkdir(parents=True)
+    with open(run / "episodes.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=["batch", "episodes", "frames", "eval_walks", "wall_s"])
+        w.writeheader()
+        w.writerows([{"batch": 0, "episodes": 100, "frames": 1000, "eval_walks": "False", "wall_s": 10.0},
+                     {"batch": 1, "episodes": 180, "frames": 2000, "eval_walks": "", "wall_s": 20.0},
+                     {"batch": 2, "episodes": 240, "frames": 3000, "eval_walks": "True", "wall_s": 30.5},
+                     {"batch": 3, "episodes": 300, "frames": 4000, "eval_walks": "True", "wall_s": 40.0}])  # fmt: skip
+    (run / "summary.json").write_text(json.dumps({"seed": 0, "method": "ppo_torque",
+                                                  "control_interval_s": 0.005, "final": ev(True, 20, 40)}))  # fmt: skip
+    from cpgrl.recipes.summarize import read_run
+
+    r = read_run(run)
+    assert (r["episodes"], r["episodes_to_walk"], r["wall_s_to_walk"], r["frames"]) == (
+        300,
+        240,
+        30.5,
+        4000,
+    )
+    assert r["sim_s_to_walk"] == 15.0
+
+
 def test_reproduce_lists_runnable_commands():
     """Every step's commands name a script that exists, and its Hydra overrides compose
     (the recipes' --cfg job); an unknown step is refused."""

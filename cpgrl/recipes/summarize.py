@@ -1,10 +1,11 @@
-"""Summarise training run folders (train.py or train_cmaes.py) as a Markdown table.
+"""Summarise training run folders (train.py, train_cmaes.py or train_ppo.py) as a Markdown table.
 
     python experiments/summarize.py multirun/train/<date> [more folders ...] [--json out.json]
 
 Each argument is a run folder or a folder of run folders (a Hydra multirun). One row a
 run: seed, episodes run, episodes and training wall seconds to the first passed walk
-test, then for the result and the final controller (the evaluation protocol of
+test (a PPO run's rows are its batches: its counts are the batch's where the walk test
+first passed, wall seconds from the start, rollouts included), then for the result and the final controller (the evaluation protocol of
 ``cpgrl.evaluate``): whether it walks, its speed over the 30 s run and the largest hip
 push it survives each way, the walk tests passed over the run's last 500 episodes, and the
 episode at which the result settled (held for ``algo.settle_after`` walk tests: where a
@@ -36,14 +37,28 @@ def read_run(run: Path) -> dict:
     summary = (
         json.loads((run / "summary.json").read_text()) if (run / "summary.json").is_file() else {}
     )
+    if rows and "batch" in rows[0]:  # train_ppo.py: one row per batch, counts since the start
+        at = rows[first] if first is not None else (rows[-1] if rows else {})
+        dt = float(summary.get("control_interval_s") or "nan")
+        counts = {
+            "episodes": int(rows[-1]["episodes"]) if rows else 0,
+            "episodes_to_walk": int(at["episodes"]) if first is not None else None,
+            "wall_s_to_walk": round(float(at.get("wall_s", 0.0)), 1),
+            "sim_s_to_walk": round(float(at.get("frames", 0)) * dt, 1),
+        }
+    else:
+        counts = {
+            "episodes": len(rows),
+            "episodes_to_walk": first + 1 if first is not None else None,
+            "wall_s_to_walk": round(sum(float(r["wall_s"]) for r in upto), 1),
+            "sim_s_to_walk": round(sum(float(r["episode_length_s"]) for r in upto), 1),
+        }
     return {
         "run": run.name,
         "seed": summary.get("seed", ""),
         "method": summary.get("method", ""),
-        "episodes": len(rows),
-        "episodes_to_walk": first + 1 if first is not None else None,
-        "wall_s_to_walk": round(sum(float(r["wall_s"]) for r in upto), 1),
-        "sim_s_to_walk": round(sum(float(r["episode_length_s"]) for r in upto), 1),
+        **counts,
+        "frames": int(rows[-1]["frames"]) if rows and "frames" in rows[0] else None,
         "done": bool(summary),
         "result": summary.get("result"),
         "final": summary.get("final"),
