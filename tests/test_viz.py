@@ -54,3 +54,31 @@ def test_a_long_walk_wraps_into_rows_of_readable_width(tmp_path):
     assert labels == ["right leg", "left leg", "hip path", "ground"]
     with Image.open(path) as im:
         assert 900 < im.size[0] < 1400
+
+
+def test_a_torque_policys_time_series_shows_its_window_of_actions(tmp_path, monkeypatch):
+    """A 20 s torque-policy run at 5 ms (4001 times, 4000 actions) drawn over its first
+    5 s: each torque line is the 1000 actions of the window, at t = 5 ms .. 5 s (a
+    policy that stood for 20 s made the drawing fail: 1000 times against 4000 actions)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.axes import Axes
+
+    from cpgrl.viz import gait
+
+    t = np.round(np.arange(4001) * 0.005, 6)
+    a = np.random.default_rng(0).normal(0, 50, size=(4000, 6))
+    traj = {"time": t, "hip_pos": np.stack([0.1 * t, np.full_like(t, 1.0)], -1),
+            "theta": np.zeros((len(t), 4)), "contact": np.ones((len(t), 2)), "action": a}  # fmt: skip
+    lines = []
+    real = Axes.plot
+    monkeypatch.setattr(
+        Axes, "plot", lambda ax, *args, **kw: lines.append(args) or real(ax, *args, **kw)
+    )
+    gait.time_series(traj, tmp_path / "ts.png", until_s=5.0)
+    torques = lines[-6:]  # the last panel: one line per joint
+    scale = np.abs(a[:1000]).max(0)
+    for k, (x, y) in enumerate(torques):
+        np.testing.assert_allclose(x, t[1:1001])
+        np.testing.assert_allclose(y, a[:1000, k] / (scale[k] + 1e-9) + 2.5 * (5 - k))

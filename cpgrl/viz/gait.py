@@ -119,7 +119,8 @@ def time_series(traj: dict, path: str | Path, until_s: float | None = 5.0) -> Pa
             ax.text(t[0], 4 * (5 - k) + 1.2, name, fontsize=7)
         ax.set_ylabel("CPG y_ext - y_flex (offset)")
     else:  # a torque policy: its six torques, each over its own limit's scale
-        a = traj["action"][keep[1:]] if len(traj["action"]) == len(t) - 1 else traj["action"]
+        # one action per step after t = 0, over the whole run: cut to the shown window
+        a = traj["action"][: len(t) - 1]
         scale = np.abs(a).max(0) + 1e-9
         for k, name in enumerate(names):
             ax.plot(
