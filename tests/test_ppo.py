@@ -94,6 +94,10 @@ def test_frames_and_episodes_are_counted_per_slot():
     assert [h["episodes"] for h in out["history"]] == [3, 6]
     assert all("eval_walks" in h for h in out["history"])  # a walk test every 60 frames
     assert out["history"][1]["wall_s"] > out["history"][0]["wall_s"] > 0
+    # a run whose budget is spent (resumed after a failure in its final evaluation)
+    # trains no further batch
+    again = run_ppo(state, NATIVE, CPGConfig(), cfg, CRIT)
+    assert again["frames"] == 120 and len(again["history"]) == 2
 
 
 def test_walk_tests_come_as_often_in_simulated_time_as_the_cpg_actor_critic_s():

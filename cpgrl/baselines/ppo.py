@@ -345,6 +345,12 @@ def frames_per_batch(state: PPOState, cfg: PPOConfig) -> int:
     return cfg.num_envs * state.env.base_env.config.max_steps
 
 
+def budget_spent(state: PPOState, cfg: PPOConfig) -> bool:
+    """The frame or episode budget reached, or the first walk with ``stop_on_walk``."""
+    return (state.frames >= cfg.frames or (cfg.episodes is not None and state.episodes >= cfg.episodes)
+            or (cfg.stop_on_walk and state.first_walk is not None))  # fmt: skip
+
+
 def run_ppo(state: PPOState, env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, cfg: PPOConfig,
             criterion: WalkCriterion | None = None,
             progress: Callable[[dict], None] | None = None,
@@ -365,7 +371,7 @@ def run_ppo(state: PPOState, env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, cfg:
     t_start = time.perf_counter() - state.wall_s
     n_updates = state.batches * updates_per_batch
     params = [p for g in state.optim.param_groups for p in g["params"]]
-    for batch in state.collector:
+    for batch in [] if budget_spent(state, cfg) else state.collector:  # a finished run's resume
         done = batch["next", "done"].squeeze(-1)
         state.episodes += int(done.sum())
         lengths = batch["next", "time"].squeeze(-1)[done]
@@ -414,8 +420,7 @@ def run_ppo(state: PPOState, env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, cfg:
         state.history.append(row)
         if progress is not None:
             progress(row)
-        stop = (state.frames >= cfg.frames or (cfg.episodes is not None and state.episodes >= cfg.episodes)
-                or (cfg.stop_on_walk and state.first_walk is not None))  # fmt: skip
+        stop = budget_spent(state, cfg)
         if checkpoint is not None and (state.batches % cfg.checkpoint_every == 0 or stop):
             checkpoint(state)
         if stop:
