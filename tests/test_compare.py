@@ -76,6 +76,22 @@ def test_compare_table_and_figure(tmp_path):
     assert "| cpg_actor_critic | 3 |" in (out / "comparison.md").read_text()
 
 
+def test_one_method_in_two_folders_gets_a_row_per_folder(tmp_path):
+    """CPG-PPO at two budgets: two folders, one method: two rows named by folder, each
+    with its own seeds (one walked at batch 2 of 2 seeds; none of 1)."""
+    ppo_run(tmp_path / "short" / "s0", walk_batch=2)
+    ppo_run(tmp_path / "short" / "s1", walk_batch=None)
+    ppo_run(tmp_path / "long" / "s0", walk_batch=None)
+    proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "compare.py"), str(tmp_path / "short"),
+                           str(tmp_path / "long"), "--out", str(tmp_path / "cmp")],
+                          capture_output=True, text=True, check=True)  # fmt: skip
+    rows = {r["method"]: r for r in json.loads(proc.stdout.strip().splitlines()[-1])}
+    m = "ppo_torque (locomotion reward)"
+    assert set(rows) == {f"{m} [short]", f"{m} [long]"}
+    assert (rows[f"{m} [short]"]["seeds"], rows[f"{m} [short]"]["success_rate"]) == (2, 0.5)
+    assert (rows[f"{m} [long]"]["seeds"], rows[f"{m} [long]"]["success_rate"]) == (1, 0.0)
+
+
 def test_success_fraction_counts_the_seeds_that_have_walked():
     import numpy as np
 

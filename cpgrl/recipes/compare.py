@@ -3,7 +3,9 @@
     python experiments/compare.py multirun/train/<date> multirun/cmaes/<date> multirun/ppo/<date> [--out docs/compare]
 
 Each argument is a run folder or a folder of run folders (train.py, train_cmaes.py or
-train_ppo.py); runs without a summary.json (still running) are skipped and listed.
+train_ppo.py); runs without a summary.json (still running) are skipped and listed. A row
+per method; a method found under two arguments (one method at two budgets) gets a row per
+argument, named ``method [folder name]``.
 Writes ``<out>/comparison.md`` and ``<out>/comparison.csv`` (method, seeds,
 success rate, episodes to walk median and range, frames, simulated and wall seconds to
 walk (medians over the runs that walked), how many final controllers walk and survive
@@ -80,6 +82,18 @@ def read_run(run: Path) -> dict:
         "episodes_to_walk": to_walk, "frames_to_walk": at(frames), "sim_s_to_walk": at(sim),
         "wall_s_to_walk": at(wall), "final": summary.get("final") or {},
     }  # fmt: skip
+
+
+def name_rows(runs: list[dict]) -> list[dict]:
+    """One row per method, except that a method given in more than one folder argument
+    (CPG-PPO at two budgets, say) gets a row per folder, named ``method [folder]``."""
+    folders = defaultdict(set)
+    for r in runs:
+        folders[r["method"]].add(r["arg"])
+    for r in runs:
+        if len(folders[r["method"]]) > 1:
+            r["method"] = f"{r['method']} [{Path(r['arg']).name}]"
+    return runs
 
 
 def table(runs: list[dict]) -> list[dict]:
@@ -181,11 +195,15 @@ def main() -> None:
     ap.add_argument("folders", nargs="+")
     ap.add_argument("--out", default="compare")
     args = ap.parse_args()
-    folders = [r for f in args.folders for r in runs_in(Path(f))]
+    by_arg = {f: runs_in(Path(f)) for f in args.folders}
+    folders = [r for rs in by_arg.values() for r in rs]
     unfinished = [r for r in folders if not (r / "summary.json").is_file()]
     if unfinished:  # a run without its summary is still going (or died): its method is unknown
         print("skipped, no summary.json yet: " + ", ".join(str(r) for r in unfinished))
-    runs = [read_run(r) for r in folders if r not in unfinished]
+    runs = []
+    for f, rs in by_arg.items():
+        runs += [dict(read_run(r), arg=f) for r in rs if r not in unfinished]
+    runs = name_rows(runs)
     if not runs:
         raise SystemExit(f"no run folders (with episodes.csv) under {args.folders}")
     out = Path(args.out)
