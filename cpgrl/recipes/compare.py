@@ -77,7 +77,9 @@ def read_run(run: Path) -> dict:
         to_walk = None if first is None else first + 1
     at = (lambda x: None) if first is None else (lambda x: float(x[first]))  # noqa: E731
     return {
-        "method": label(summary, run), "seed": summary.get("seed"), "episodes": ep, "frames": frames,
+        "method": label(summary, run), "reward": summary.get("reward", "paper"),
+        "control_dt": float(summary.get("control_interval_s", CONTROL_DT)),
+        "seed": summary.get("seed"), "episodes": ep, "frames": frames,
         "sim_s": sim, "wall_s": wall, "length": length, "return": ret,
         "episodes_to_walk": to_walk, "frames_to_walk": at(frames), "sim_s_to_walk": at(sim),
         "wall_s_to_walk": at(wall), "final": summary.get("final") or {},
@@ -151,8 +153,9 @@ def band(runs: list[dict], xkey: str, grid: np.ndarray, ykey: str = "length"):
 
 def curves(runs: list[dict], path: Path) -> None:
     """Four panels: the fraction of seeds that have walked against episodes, frames and
-    wall seconds (log scales: the methods differ by orders of magnitude in the last two),
-    and the return's median and IQR against episodes (a run that stopped at its first walk
+    wall seconds (log scales: the methods differ by orders of magnitude), and the
+    return's median and IQR against episodes for the methods on the paper's reward at 30 ms
+    steps (a run that stopped at its first walk
     leaves the band there; the band's right end is then the few runs that went on)."""
     by = defaultdict(list)
     for r in runs:
@@ -163,27 +166,27 @@ def curves(runs: list[dict], path: Path) -> None:
         for ax, xkey, key in ((axes[0], "episodes", "episodes_to_walk"), (axes[1], "frames", "frames_to_walk"),
                               (axes[2], "wall_s", "wall_s_to_walk")):  # fmt: skip
             top = max(r[xkey][-1] for r in rs if len(r[xkey]))
-            grid = (
-                np.linspace(0, top, 400)
-                if xkey == "episodes"
-                else np.geomspace(max(top, 2) * 1e-4, top, 400)
-            )
+            lo = 1.0 if xkey == "episodes" else max(top, 2) * 1e-4
+            grid = np.geomspace(lo, max(top, 2 * lo), 400)
             (line,) = ax.step(grid, success_fraction(rs, grid, key), where="post", color=color,
                               label=f"{method} ({len(rs)} seeds)")  # fmt: skip
             color = line.get_color()
+        if rs[0]["reward"] != "paper" or rs[0]["control_dt"] != CONTROL_DT:
+            continue  # another reward, or per-step rewards summed over 6x the steps
         top = max(r["episodes"][-1] for r in rs if len(r["episodes"]))
-        grid = np.linspace(1, top, 400)
+        grid = np.geomspace(1, max(top, 2), 400)
         lo, mid, hi = band(rs, "episodes", grid, "return")
         axes[3].plot(grid, mid, color=color)
         axes[3].fill_between(grid, lo, hi, color=color, alpha=0.2)
     for ax, xl in zip(axes, ("episodes", "frames (control steps)", "wall time (s)", "episodes")):
         ax.set_xlabel(xl)
-    for ax in axes[1:3]:
+    for ax in axes:
         ax.set_xscale("log")
     for ax in axes[:3]:
         ax.set_ylabel("fraction of seeds that have walked")
         ax.set_ylim(-0.02, 1.02)
     axes[3].set_ylabel("episode return (running mean), median and IQR")
+    axes[3].set_title("the paper's reward at 30 ms steps only", fontsize=9)
     axes[0].legend(fontsize=8, loc="lower right")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
