@@ -68,7 +68,7 @@ STEPS: dict[str, tuple[str, list[str]]] = {
         "experiments/robustness.py from_run=reproduce/learning/cpg_actor_critic/seed1 controller=result "
         "hydra.run.dir={out}/cac_seed1",
     ]),
-    "ppo": ("docs/results.md (PPO-torque with two rewards, CPG-PPO at two budgets)", [
+    "ppo": ("docs/results.md (PPO-torque with two rewards, CPG-PPO at two budgets, PPO-virtual)", [
         "experiments/train_ppo.py -m experiment=ppo_five_seeds hydra.sweep.dir={out}/torque_paper",
         "experiments/train_ppo.py -m experiment=ppo_five_seeds env.reward.preset=locomotion "
         "hydra.sweep.dir={out}/torque_locomotion",
@@ -76,13 +76,15 @@ STEPS: dict[str, tuple[str, list[str]]] = {
         "hydra.sweep.dir={out}/cpg_paper",
         "experiments/train_ppo.py -m experiment=ppo_five_seeds ppo.env=cpg ppo.frames=500000 "
         "hydra.sweep.dir={out}/cpg_paper_500k",
+        "experiments/train_ppo.py experiment=ppo_five_seeds ppo.env=virtual ppo.frames=500000 seed=0 "
+        "hydra.run.dir={out}/virtual_paper_500k/seed0",
     ]),
     "compare": ("docs/results.md (the table and the curves)", [
         "experiments/train.py -m experiment=learning_ten_seeds algo.stop_on_walk=true "
         "hydra.sweep.dir={out}/cac_stop_on_walk",
-        "experiments/compare.py {out}/cac_stop_on_walk reproduce/learning/cpg_nac reproduce/cmaes/native "
-        "reproduce/ppo/torque_paper reproduce/ppo/torque_locomotion reproduce/ppo/cpg_paper "
-        "reproduce/ppo/cpg_paper_500k --out {out}",
+        "experiments/compare.py {out}/cac_stop_on_walk reproduce/cmaes/native "
+        "reproduce/ppo/cpg_paper reproduce/ppo/cpg_paper_500k reproduce/ppo/virtual_paper_500k "
+        "reproduce/ppo/torque_paper reproduce/ppo/torque_locomotion --out {out}",
     ]),
     "speed": ("docs/speed.md (throughput, both backends), docs/results.md (PPO throughput)", [
         "benchmarks/bench.py",

@@ -90,6 +90,12 @@ def test_one_method_in_two_folders_gets_a_row_per_folder(tmp_path):
     assert set(rows) == {f"{m} [short]", f"{m} [long]"}
     assert (rows[f"{m} [short]"]["seeds"], rows[f"{m} [short]"]["success_rate"]) == (2, 0.5)
     assert (rows[f"{m} [long]"]["seeds"], rows[f"{m} [long]"]["success_rate"]) == (1, 0.0)
+    # runs named one by one are one folder: one row of two seeds
+    proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "compare.py"), str(tmp_path / "short" / "s0"),
+                           str(tmp_path / "short" / "s1"), "--out", str(tmp_path / "cmp2")],
+                          capture_output=True, text=True, check=True)  # fmt: skip
+    rows = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert [(r["method"], r["seeds"]) for r in rows] == [(m, 2)]
 
 
 def test_success_fraction_counts_the_seeds_that_have_walked():

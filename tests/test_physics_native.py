@@ -107,8 +107,11 @@ def test_one_thread_runs_the_serial_kernel_with_the_parallel_kernels_result(monk
     for name in ("advance_serial", "advance_parallel"):
         kernel = getattr(native, name)
         monkeypatch.setattr(native, name, lambda *a, k=kernel, n=name: calls.append(n) or k(*a))
+    import numba
+
     torques = np.random.default_rng(3).normal(0, 40, size=(3, 30, 6, 6))
-    before = torch.get_num_threads()
+    monkeypatch.setitem(native._threads, "parallel", native._threads["parallel"])  # restored after
+    before = torch.get_num_threads(), numba.get_num_threads()
     out = []
     try:
         for n in (1, 2):
@@ -119,7 +122,8 @@ def test_one_thread_runs_the_serial_kernel_with_the_parallel_kernels_result(monk
                 phys.advance(interval, np.ones(6, dtype=bool))
             out.append(phys.measurements.copy())
     finally:
-        set_threads(before)
+        torch.set_num_threads(before[0])
+        numba.set_num_threads(before[1])
     assert calls == ["advance_serial"] * 3 + ["advance_parallel"] * 3
     assert np.array_equal(out[0], out[1])
 

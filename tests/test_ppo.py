@@ -100,13 +100,15 @@ def test_frames_and_episodes_are_counted_per_slot():
     assert again["frames"] == 120 and len(again["history"]) == 2
 
 
-def test_walk_tests_come_as_often_in_simulated_time_as_the_cpg_actor_critic_s():
+def test_the_walk_test_interval_defaults_per_kind_in_simulated_time():
     """Left unset, the walk-test interval is 300 simulated seconds at the 30 ms frames of
-    ``virtual`` and ``cpg`` (the CPG-actor-critic tests every 50 episodes of at most 5 s)
-    and 1,250 simulated seconds at torque's 5 ms; set, it is what was set."""
+    ``virtual`` and ``cpg`` and 1,250 simulated seconds at torque's 5 ms; set, it is what
+    was set; a checkpoint interval below 1 is refused before a run starts."""
     for kind, dt, sim_s in (("torque", 0.005, 1250), ("virtual", 0.03, 300), ("cpg", 0.03, 300)):
         assert PPOConfig(env=kind).eval_interval * dt == pytest.approx(sim_s)
         assert PPOConfig(env=kind, eval_every_frames=80).eval_interval == 80
+    with pytest.raises(ValueError, match="checkpoint_every"):
+        PPOConfig(checkpoint_every=0)
 
 
 def ppo(args, env=None, timeout=300):

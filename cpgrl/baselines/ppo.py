@@ -81,9 +81,10 @@ class PPOConfig:
     eval_every_frames: the walk test on the deterministic policy after the batch that
         crosses each multiple of this many frames; None: 250,000 for ``torque`` (1,250
         simulated seconds at 5 ms) and 10,000 for ``virtual`` and ``cpg`` (300 simulated
-        seconds at 30 ms, as often in simulated time as the CPG-actor-critic's walk test
-        every 50 episodes of at most 5 s; 250,000 frames would be 1,500 full episodes, and
-        a 3000-episode CPG-PPO run of short falls would see no walk test before its end).
+        seconds at 30 ms, 60 full episodes; 250,000 frames would be 1,500 full episodes,
+        and a 3000-episode CPG-PPO run of short falls, 30-45k frames, would see no walk
+        test before its end). The CPG-actor-critic tests every 10 episodes (at most 50
+        simulated seconds) and after every full-length episode.
     stop_on_walk: stop at the first passed walk test.
     checkpoint_every: call the checkpoint callback every this many batches.
     """
@@ -130,6 +131,7 @@ class PPOConfig:
         check_float("ppo.init_sigma", self.init_sigma, 0.0, lo_open=True)
         if self.eval_every_frames is not None:
             check_int("ppo.eval_every_frames", self.eval_every_frames, 1)
+        check_int("ppo.checkpoint_every", self.checkpoint_every, 1)
 
     @property
     def eval_interval(self) -> int:
@@ -137,7 +139,6 @@ class PPOConfig:
         if self.eval_every_frames is not None:
             return self.eval_every_frames
         return 250_000 if self.env == "torque" else 10_000
-        check_int("ppo.checkpoint_every", self.checkpoint_every, 1)
 
 
 # --------------------------------------------------------------------------- the envs

@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import statistics
 from collections import defaultdict
 from pathlib import Path
@@ -93,8 +94,11 @@ def name_rows(runs: list[dict]) -> list[dict]:
     for r in runs:
         folders[r["method"]].add(r["arg"])
     for r in runs:
-        if len(folders[r["method"]]) > 1:
-            r["method"] = f"{r['method']} [{Path(r['arg']).name}]"
+        args = folders[r["method"]]
+        if len(args) > 1:  # the folder's name, or its whole path where two names are alike
+            names = [Path(a).name for a in args]
+            name = Path(r["arg"]).name
+            r["method"] = f"{r['method']} [{name if names.count(name) == 1 else r['arg']}]"
     return runs
 
 
@@ -171,7 +175,7 @@ def curves(runs: list[dict], path: Path) -> None:
             (line,) = ax.step(grid, success_fraction(rs, grid, key), where="post", color=color,
                               label=f"{method} ({len(rs)} seeds)")  # fmt: skip
             color = line.get_color()
-        if rs[0]["reward"] != "paper" or rs[0]["control_dt"] != CONTROL_DT:
+        if rs[0]["reward"] != "paper" or not math.isclose(rs[0]["control_dt"], CONTROL_DT):
             continue  # another reward, or per-step rewards summed over 6x the steps
         top = max(r["episodes"][-1] for r in rs if len(r["episodes"]))
         grid = np.geomspace(1, max(top, 2), 400)
@@ -198,7 +202,12 @@ def main() -> None:
     ap.add_argument("folders", nargs="+")
     ap.add_argument("--out", default="compare")
     args = ap.parse_args()
-    by_arg = {f: runs_in(Path(f)) for f in args.folders}
+    # an argument that is itself one run counts as its folder of runs (seed0 seed1 ... or a
+    # glob of runs give one row, not a row per run)
+    by_arg = defaultdict(list)
+    for f in args.folders:
+        p = Path(f)
+        by_arg[str(p.parent if (p / "episodes.csv").is_file() else p)] += runs_in(p)
     folders = [r for rs in by_arg.values() for r in rs]
     unfinished = [r for r in folders if not (r / "summary.json").is_file()]
     if unfinished:  # a run without its summary is still going (or died): its method is unknown
