@@ -38,10 +38,10 @@ def read_run(run: Path) -> dict:
         json.loads((run / "summary.json").read_text()) if (run / "summary.json").is_file() else {}
     )
     if rows and "batch" in rows[0]:  # train_ppo.py: one row per batch, counts since the start
-        at = rows[first] if first is not None else (rows[-1] if rows else {})
+        at = rows[first if first is not None else -1]
         dt = summary.get("control_interval_s")  # None while the run is still going
         counts = {
-            "episodes": int(rows[-1]["episodes"]) if rows else 0,
+            "episodes": int(rows[-1]["episodes"]),
             "episodes_to_walk": int(at["episodes"]) if first is not None else None,
             "wall_s_to_walk": round(float(at.get("wall_s", 0.0)), 1),
             "sim_s_to_walk": None if dt is None else round(float(at.get("frames", 0)) * dt, 1),
