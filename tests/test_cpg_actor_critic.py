@@ -335,3 +335,58 @@ def test_correlated_noise_is_ar1_with_the_same_sigma():
     torch.testing.assert_close(
         noise(torch.zeros(64, 12))[:, 0::2], 0.5 * torch.randn(64, 6, generator=g)
     )
+
+
+def test_the_advantage_is_the_critics_nstep_target_minus_its_value_at_the_mean():
+    """A_t = sum_{k<n} gamma^k r_{t+k} + gamma^n Q(z_{t+n}) - Q(S_t, pi(S_t)), written out
+    for a critic that is a known function (Q = 2 x the first scaled feature plus the sum
+    of the exploration), bootstrapped past the end, and not past a terminal end."""
+    from cpgrl.algos.cpg_actor_critic import nstep_advantage
+
+    class KnownQ:
+        def q(self, td):
+            delta = (td["action"] - td["action_mean"])[..., 0::2].sum(-1)
+            return (2.0 * td["hip_vel"][..., 0] + delta).double()
+
+    t, n, gamma = 6, 3, 0.9
+    td = fake_batch(t=t, seed=4)
+    td["action_mean"] = td["action"] - 0.1 * torch.arange(12.0)
+    td["next", "reward"] = torch.arange(1.0, t + 1)[:, None]
+    td["next", "terminated"] = torch.zeros(t, 1, dtype=torch.bool)
+    boot = td[-1].clone()
+    boot["hip_vel"] = torch.tensor([0.5, 0.0])
+    q_exec = 2.0 * td["hip_vel"][:, 0] + 0.1 * torch.arange(0.0, 12.0, 2.0).sum()
+    want = []
+    for s in range(t):
+        end = min(s + n, t)
+        g = sum(gamma ** (k - s) * float(k + 1) for k in range(s, end))
+        nxt = float(q_exec[s + n]) if s + n < t else 2.0 * 0.5 + 0.1 * 30.0
+        want.append(g + gamma ** (end - s) * nxt - 2.0 * float(td["hip_vel"][s, 0]))
+    nstep_advantage(KnownQ(), td, boot, gamma, n)
+    torch.testing.assert_close(td["advantage"], torch.tensor(want), rtol=1e-5, atol=1e-5)
+    td["next", "terminated"][-1] = True  # no bootstrap past a terminal step
+    nstep_advantage(KnownQ(), td, boot, gamma, n)
+    cut = [want[s] - (gamma ** (t - s) * (2.0 * 0.5 + 3.0) if s + n >= t else 0.0)
+           for s in range(t)]  # fmt: skip
+    torch.testing.assert_close(td["advantage"], torch.tensor(cut), rtol=1e-5, atol=1e-5)
+
+
+def test_the_advantage_actor_ascends_the_score_weighted_by_the_advantage():
+    """Gradient of CPGAdvantageLoss = -(1/T) sum_t A_t J_t^T eps_t / sigma^2 (closed form
+    of the linear actor), so a positive advantage pulls the mean towards its noise."""
+    from cpgrl.algos.cpg_actor_critic import CPGAdvantageLoss
+
+    actor = FeedbackActor(ActorConfig(preset="random_small", seed=2))
+    td = fake_batch(t=9, seed=8)
+    mean = actor(td["sensors"], td["cpg", "y"]).detach()
+    eps = torch.randn(9, 6, generator=torch.Generator().manual_seed(3)) * 0.4
+    td["action_mean"] = mean
+    td["action"] = mean + torch.stack([eps, -eps], -1).reshape(9, 12)
+    adv = torch.linspace(-1.0, 2.0, 9)
+    td["advantage"], td["value"] = adv, torch.zeros(9)
+    (grad,) = torch.autograd.grad(
+        CPGAdvantageLoss(actor, FlexorNoise(0.4, seed=0))(td)["loss_actor"], actor.gains
+    )
+    j = torch.einsum("gis,ts->tig", actor.basis[:, 0::2, :], td["sensors"])
+    want = -torch.einsum("t,tig,ti->g", adv, j, eps) / 0.4**2 / 9
+    torch.testing.assert_close(grad, want, rtol=1e-4, atol=1e-5)

@@ -63,6 +63,12 @@ class AlgoConfig:
         grad_normalize: ``"mean"`` (divide the summed gradient by the trajectory length)
             or ``"sum"`` (the paper's eq. 9 as written).
         grad_at: where dQ/du is taken, ``"executed"`` or ``"policy"`` (see CPGActorLoss).
+        actor_signal: what tells the actor which way to go: ``"dq_du"`` (the paper's eq. 9,
+            the critic's dQ/du through du/dpsi, :class:`CPGActorLoss`) or ``"advantage"``
+            (the likelihood-ratio actor-critic, :class:`CPGAdvantageLoss`: the n-step
+            return the critic trains on, minus the critic's value of the state at the
+            actor's own action, times the score of the executed exploration; it uses the
+            critic only as a baseline and a bootstrap, not its action dependence).
         critic_warmup: episodes of critic learning before the actor moves.
         episodes_per_update: average the actor gradient over this many episodes (each
             with the critic as it was after that episode) before one optimiser step.
@@ -112,6 +118,7 @@ class AlgoConfig:
     optimizer: str = "adam"
     grad_normalize: str = "mean"
     grad_at: str = "executed"
+    actor_signal: str = "dq_du"
     critic_warmup: int = 0
     episodes_per_update: int = 1
     rollout_batch: int = 1
@@ -144,6 +151,7 @@ class AlgoConfig:
         check_choice("algo.optimizer", self.optimizer, ("sgd", "adam"))
         check_choice("algo.grad_normalize", self.grad_normalize, ("mean", "sum"))
         check_choice("algo.grad_at", self.grad_at, ("executed", "policy"))
+        check_choice("algo.actor_signal", self.actor_signal, ("dq_du", "advantage"))
         check_int("algo.critic_warmup", self.critic_warmup, 0)
         check_int("algo.episodes_per_update", self.episodes_per_update, 1)
         check_int("algo.rollout_batch", self.rollout_batch, 1)
@@ -252,6 +260,63 @@ class CPGActorLoss(LossModule):
             {"loss_actor": -total, "q_mean": q.mean().float(), "dq_du_norm": g.norm(dim=-1).mean()},
             batch_size=[],
         )
+
+
+class CPGAdvantageLoss(LossModule):
+    """The likelihood-ratio actor's objective: ``-(1/T) sum_t A_t (mu_t . eps_t) / sigma^2``
+    with ``mu_t`` the actor's six flexor inputs, ``eps_t`` the executed flexor noise and
+    ``A_t`` the ``"advantage"`` entry of the trajectory (held constant; written by
+    :func:`nstep_advantage`, as torchrl's value estimators write theirs before a loss).
+    Its gradient is ``-(1/T) sum_t A_t J_t^T eps_t / sigma^2``, ``J_t = d mu_t / dpsi``:
+    the policy gradient of the Gaussian exploration with the critic as baseline.
+
+    Args:
+        actor: the :class:`FeedbackActor`; noise: the :class:`FlexorNoise` (its sigma);
+        normalize: ``"mean"`` or ``"sum"`` over time.
+    """
+
+    def __init__(self, actor: FeedbackActor, noise: FlexorNoise, normalize: str = "mean"):
+        super().__init__()
+        self.actor = actor
+        self.noise = noise
+        self.normalize = normalize
+
+    def forward(self, td: TensorDictBase) -> TensorDict:
+        adv = td["advantage"].detach().to(torch.float32)
+        eps = (td["action"] - td["action_mean"])[..., 0::2].detach()
+        mu = self.actor(td["sensors"], td["cpg", "y"])[..., 0::2]
+        surrogate = adv * (mu * eps).sum(-1) / max(self.noise.sigma, 1e-12) ** 2
+        total = surrogate.mean() if self.normalize == "mean" else surrogate.sum()
+        return TensorDict({"loss_actor": -total, "q_mean": td["value"].mean().float(),
+                           "advantage_mean": adv.abs().mean()}, batch_size=[])  # fmt: skip
+
+
+@torch.no_grad()
+def nstep_advantage(critic: Critic, td: TensorDictBase, bootstrap: TensorDictBase | None,
+                    gamma: float, nstep: int) -> TensorDictBase:  # fmt: skip
+    """Writes ``"advantage"`` and ``"value"`` ``(T,)`` into the trajectory ``td``:
+    ``A_t = G_t - V(S_t)`` with ``G_t`` the critic's own n-step target
+    (:func:`~cpgrl.algos.critics.nstep_target`, bootstrapped with ``Q`` of the executed
+    ``z_{t+n}``, or of ``bootstrap`` past the end unless terminal) and ``V(S_t) = Q(S_t,
+    pi(S_t))``, the critic at the actor's own action (no exploration). Returns ``td``."""
+    from cpgrl.algos.critics import nstep_target
+
+    q = critic.q(td).double().reshape(-1)
+    at_mean = td.clone(False)  # shallow: the same tensors, "action" replaced in the copy only
+    at_mean["action"] = td["action_mean"]
+    v = critic.q(at_mean).double().reshape(-1)
+    r = td["next", "reward"].double().reshape(-1)
+    terminal = bool(td["next", "terminated"][-1])
+    q_end = None if bootstrap is None or terminal else critic.q(bootstrap[None]).double()[0]
+    powers = gamma ** torch.arange(nstep, dtype=torch.float64)
+    n = len(r)
+    g = torch.stack([
+        nstep_target(r, t, nstep, gamma, powers, q[t + nstep] if t + nstep < n else q_end)
+        for t in range(n)
+    ])  # fmt: skip
+    td["advantage"] = (g - v).float()
+    td["value"] = v.float()
+    return td
 
 
 @dataclass
@@ -380,7 +445,10 @@ def train(
             raise ValueError(f"algo.nac_critic=compatible regresses the returns on {n_par} "
                              f"learned parameters and a constant: set algo.nac_window or "
                              f"algo.episodes_per_update above {n_par}")  # fmt: skip
-    loss_fn = CPGActorLoss(actor, critic, algo.grad_normalize, algo.grad_at)
+    if algo.actor_signal == "advantage":
+        loss_fn = CPGAdvantageLoss(actor, state.noise, algo.grad_normalize)
+    else:
+        loss_fn = CPGActorLoss(actor, critic, algo.grad_normalize, algo.grad_at)
     policy = exploration_policy(actor, state.noise)
     max_steps = env.config.max_steps
     n_batch = algo.rollout_batch
@@ -482,6 +550,8 @@ def _learn(state: TrainState, algo: AlgoConfig, loss_fn: CPGActorLoss, policy, t
     if ep >= algo.critic_warmup:
         k = algo.episodes_per_update
         compatible = algo.name == "cpg_nac" and algo.nac_critic == "compatible"
+        if algo.actor_signal == "advantage":  # with the critic as it is after its pass
+            nstep_advantage(critic, td, bootstrap, algo.gamma, algo.nstep)
         losses = loss_fn(td)
         if compatible:  # the episode's compatible features and return, for the regression
             state.scores.append(
@@ -507,7 +577,11 @@ def _learn(state: TrainState, algo: AlgoConfig, loss_fn: CPGActorLoss, policy, t
                 lstats_nat = {}
             state.optimizer.zero_grad()
             actor.clip_()
-        lstats = {k: float(losses[k]) for k in ("q_mean", "dq_du_norm")}
+        lstats = {
+            k: float(losses[k])
+            for k in ("q_mean", "dq_du_norm", "advantage_mean")
+            if k in losses.keys()
+        }
         if (ep - algo.critic_warmup + 1) % k == 0:
             lstats.update(lstats_nat)
     state.noise.sigma = max(algo.noise_min, state.noise.sigma * algo.noise_decay)

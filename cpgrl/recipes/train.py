@@ -67,7 +67,7 @@ RESUMABLE = ("algo.episodes", "algo.stop_when_settled")
 METHOD = "cpg_actor_critic"
 
 COLUMNS = ["episode", "return", "distance_m", "episode_length_s", "fell", "blew_up", "td_error", "units",
-           "produced", "deleted", "q_mean", "dq_du_norm", "noise_sigma",
+           "produced", "deleted", "q_mean", "dq_du_norm", "advantage_mean", "noise_sigma",
            *[f"a{i}" for i in range(1, 9)],
            "eval_walks", "eval_distance_m", "eval_speed_mps", "eval_time_s", "eval_push_forward_ns",
            "eval_push_backward_ns", "result_episode", "wall_s"]  # fmt: skip
