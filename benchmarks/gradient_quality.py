@@ -1,14 +1,19 @@
 """Where the CPG-actor-critic's first episodes go: how well its actor step points uphill.
 
     python benchmarks/gradient_quality.py [--seeds 0 1 2] [--episodes 600] [--every 25]
+        [--signal dq_du|advantage]
 
 Trains the CPG-actor-critic on the native backend and, every ``--every`` episodes,
 compares the direction of its actor gradient on that episode (``sum_t dQ/du . du/da``
 from the critic, the paper's eq. 9) with the true gradient of the noise-free 5 s
 return in the gains, by central finite differences (step 0.05, the 16 rollouts in one
 batched call); the cosine between the two, the critic's TD error and units, the episode
-length and the return gradient's norm are logged. The last stdout line is one JSON
-object with the per-seed rows and the mean cosine per stretch of 100 episodes.
+length and the return gradient's norm are logged. The same probe episode also gives the
+likelihood-ratio direction (``algo.actor_signal=advantage``: the critic's n-step
+advantage times the exploration's score) and its cosine (``cosine_advantage``), so the
+two signals are compared on the same critic and the same episode; ``--signal`` picks
+which of them trains the learner. The last stdout line is one JSON object with the
+per-seed rows and the mean cosines per stretch of 100 episodes.
 """
 
 from __future__ import annotations
@@ -22,9 +27,11 @@ import torch
 from cpgrl.algos.cpg_actor_critic import (
     AlgoConfig,
     CPGActorLoss,
+    CPGAdvantageLoss,
     FlexorNoise,
     build,
     exploration_policy,
+    nstep_advantage,
     train,
 )
 from cpgrl.algos.critics import CriticConfig
@@ -40,14 +47,28 @@ def true_gradient(env: VirtualBipedEnv, gains: np.ndarray, h: float = 0.05) -> n
     return (r[:8] - r[8:]) / (2 * h)
 
 
-def run(seed: int, episodes: int, every: int, lr: float) -> list[dict]:
+def _cosine(a: np.ndarray, b: np.ndarray) -> float:
+    return round(float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b) + 1e-30)), 3)
+
+
+def _ascent(actor, loss) -> np.ndarray:
+    actor.zero_grad()
+    (-loss["loss_actor"]).backward()
+    g = actor.gains.grad.detach().double().numpy().copy()
+    actor.zero_grad()
+    return g
+
+
+def run(seed: int, episodes: int, every: int, lr: float, signal: str = "dq_du") -> list[dict]:
     cfg = VirtualEnvConfig(backend="native")
-    algo = AlgoConfig(episodes=0 + every, actor_lr=lr, eval_every=10**9, eval_min_gap=10**9)
+    algo = AlgoConfig(episodes=0 + every, actor_lr=lr, eval_every=10**9, eval_min_gap=10**9,
+                      actor_signal=signal)  # fmt: skip
     state = build(cfg, CPGConfig(), ActorConfig(seed=seed), CriticConfig(), algo, seed)
     fd_env = VirtualBipedEnv(cfg, batch_size=(16,))
     probe_env = VirtualBipedEnv(cfg)  # the probe's own env and noise: training is untouched
     probe = exploration_policy(state.actor, FlexorNoise(algo.noise_sigma, seed=10**6 + seed))
     loss_fn = CPGActorLoss(state.actor, state.critic)
+    adv_fn = CPGAdvantageLoss(state.actor, probe.module.noise)
     rows = []
     while state.episode < episodes:
         algo.episodes = state.episode + every
@@ -56,13 +77,14 @@ def run(seed: int, episodes: int, every: int, lr: float) -> list[dict]:
         # the actor's direction on the last episode, from the critic as it is now
         with torch.no_grad():
             td = probe_env.fast_rollout(probe, cfg.max_steps)
-        state.actor.zero_grad()
-        (-loss_fn(td)["loss_actor"]).backward()  # ascent direction
-        g_actor = state.actor.gains.grad.detach().double().numpy().copy()
-        state.actor.zero_grad()
+            last = td[-1]["next"]
+            boot = None if bool(last["terminated"]) else probe(last.clone())
+        nstep_advantage(state.critic, td, boot, algo.gamma, algo.nstep)
+        g_actor = _ascent(state.actor, loss_fn(td))  # the critic's dQ/du direction
+        g_adv = _ascent(state.actor, adv_fn(td))  # the likelihood-ratio direction
         g_true = true_gradient(fd_env, state.actor.gains.detach().double().numpy())
-        cos = float(g_actor @ g_true / (np.linalg.norm(g_actor) * np.linalg.norm(g_true) + 1e-30))
-        rows.append({"seed": seed, "episode": state.episode, "cosine": round(cos, 3),
+        rows.append({"seed": seed, "episode": state.episode, "cosine": _cosine(g_actor, g_true),
+                     "cosine_advantage": _cosine(g_adv, g_true),
                      "true_gradient_norm": round(float(np.linalg.norm(g_true)), 3),
                      "td_error": round(m["td_error"], 4), "units": m["units"],
                      "episode_length_s": m["episode_length_s"]})  # fmt: skip
@@ -76,17 +98,25 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=600)
     ap.add_argument("--every", type=int, default=25)
     ap.add_argument("--lr", type=float, default=AlgoConfig.actor_lr)
+    ap.add_argument(
+        "--signal",
+        choices=["dq_du", "advantage"],
+        default="dq_du",
+        help="the actor signal that trains the learner (algo.actor_signal)",
+    )
     args = ap.parse_args()
     torch.set_num_threads(1)
-    rows = [r for s in args.seeds for r in run(s, args.episodes, args.every, args.lr)]
-    stretches = {}
-    for r in rows:
-        stretches.setdefault((r["episode"] - 1) // 100, []).append(r["cosine"])
-    summary = {
-        f"{100 * k}-{100 * (k + 1)}": round(float(np.mean(v)), 3)
-        for k, v in sorted(stretches.items())
-    }
-    print(json.dumps({"mean_cosine_per_100_episodes": summary, "rows": rows}))
+    rows = [r for s in args.seeds for r in run(s, args.episodes, args.every, args.lr, args.signal)]
+    out = {"signal": args.signal}
+    for key in ("cosine", "cosine_advantage"):
+        stretches = {}
+        for r in rows:
+            stretches.setdefault((r["episode"] - 1) // 100, []).append(r[key])
+        out[f"mean_{key}_per_100_episodes"] = {
+            f"{100 * k}-{100 * (k + 1)}": round(float(np.mean(v)), 3)
+            for k, v in sorted(stretches.items())
+        }
+    print(json.dumps({**out, "rows": rows}))
 
 
 if __name__ == "__main__":
