@@ -68,7 +68,7 @@ STEPS: dict[str, tuple[str, list[str]]] = {
         "experiments/robustness.py from_run=reproduce/learning/cpg_actor_critic/seed1 controller=result "
         "hydra.run.dir={out}/cac_seed1",
     ]),
-    "ppo": ("docs/results.md (PPO-torque with two rewards, CPG-PPO at two budgets, PPO-virtual)", [
+    "ppo": ("docs/results.md (PPO-torque with two rewards, CPG-PPO at two budgets, PPO-virtual, the settings sweep)", [
         "experiments/train_ppo.py -m experiment=ppo_five_seeds hydra.sweep.dir={out}/torque_paper",
         "experiments/train_ppo.py -m experiment=ppo_five_seeds env.reward.preset=locomotion "
         "hydra.sweep.dir={out}/torque_locomotion",
@@ -76,8 +76,10 @@ STEPS: dict[str, tuple[str, list[str]]] = {
         "hydra.sweep.dir={out}/cpg_paper",
         "experiments/train_ppo.py -m experiment=ppo_five_seeds ppo.env=cpg ppo.frames=500000 "
         "hydra.sweep.dir={out}/cpg_paper_500k",
-        "experiments/train_ppo.py experiment=ppo_five_seeds ppo.env=virtual ppo.frames=500000 seed=0 "
-        "hydra.run.dir={out}/virtual_paper_500k/seed0",
+        "experiments/train_ppo.py -m experiment=ppo_five_seeds ppo.env=virtual ppo.frames=500000 "
+        "hydra.sweep.dir={out}/virtual_paper_500k",
+        "experiments/train_ppo.py -m experiment=ppo_settings_sweep hydra.sweep.dir={out}/settings_sweep",
+        "experiments/summarize.py {out}/settings_sweep --json {out}/settings_sweep.json",
     ]),
     "compare": ("docs/results.md (the table and the curves)", [
         "experiments/train.py -m experiment=learning_ten_seeds algo.stop_on_walk=true "

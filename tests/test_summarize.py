@@ -65,12 +65,13 @@ def test_a_ppo_run_is_counted_from_its_batch_rows(tmp_path):
     run = tmp_path / "ppo" / "seed0"
     run.mkdir(parents=True)
     with open(run / "episodes.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=["batch", "episodes", "frames", "eval_walks", "wall_s"])
+        w = csv.DictWriter(f, fieldnames=["batch", "episodes", "frames", "mean_episode_return",
+                                          "eval_walks", "wall_s"])  # fmt: skip
         w.writeheader()
-        w.writerows([{"batch": 0, "episodes": 100, "frames": 1000, "eval_walks": "False", "wall_s": 10.0},
-                     {"batch": 1, "episodes": 180, "frames": 2000, "eval_walks": "", "wall_s": 20.0},
-                     {"batch": 2, "episodes": 240, "frames": 3000, "eval_walks": "True", "wall_s": 30.5},
-                     {"batch": 3, "episodes": 300, "frames": 4000, "eval_walks": "True", "wall_s": 40.0}])  # fmt: skip
+        w.writerows([{"batch": 0, "episodes": 100, "frames": 1000, "mean_episode_return": 1.0, "eval_walks": "False", "wall_s": 10.0},
+                     {"batch": 1, "episodes": 180, "frames": 2000, "mean_episode_return": 2.0, "eval_walks": "", "wall_s": 20.0},
+                     {"batch": 2, "episodes": 240, "frames": 3000, "mean_episode_return": 3.0, "eval_walks": "True", "wall_s": 30.5},
+                     {"batch": 3, "episodes": 300, "frames": 4000, "mean_episode_return": 4.5, "eval_walks": "True", "wall_s": 40.0}])  # fmt: skip
     (run / "summary.json").write_text(json.dumps({"seed": 0, "method": "ppo_torque",
                                                   "control_interval_s": 0.005, "final": ev(True, 20, 40)}))  # fmt: skip
     from cpgrl.recipes.summarize import read_run
@@ -83,6 +84,7 @@ def test_a_ppo_run_is_counted_from_its_batch_rows(tmp_path):
         4000,
     )
     assert r["sim_s_to_walk"] == 15.0
+    assert r["last_return"] == 4.5  # the last batch's mean episode return
 
 
 def test_reproduce_lists_runnable_commands():

@@ -59,6 +59,12 @@ def read_run(run: Path) -> dict:
         "method": summary.get("method", ""),
         **counts,
         "frames": int(rows[-1]["frames"]) if rows and "frames" in rows[0] else None,
+        # the last row's return: PPO's batch mean per episode, else the last episode's
+        "last_return": (
+            float(rows[-1].get("mean_episode_return") or rows[-1].get("return") or "nan")
+            if rows
+            else None
+        ),  # fmt: skip
         "done": bool(summary),
         "result": summary.get("result"),
         "final": summary.get("final"),
