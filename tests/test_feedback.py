@@ -92,3 +92,47 @@ def test_the_actor_is_bitwise_the_same_at_any_batch_size():
     for i in range(37):
         assert torch.equal(actor(s[i], y[i]), batched[i])
         assert torch.equal(actor(s[i : i + 1], y[i : i + 1])[0], batched[i])
+
+
+def test_couplings_only_keeps_each_oscillators_own_weights_and_the_bound():
+    """w_act_entries=couplings: a step on every entry of W_act changes only those between
+    neurons of different oscillators (neurons 2i, 2i+1 are oscillator i); w_act_bound
+    keeps each change within the bound of the initial value."""
+    w0 = [[0.1 * (i - j) for j in range(12)] for i in range(12)]
+    actor = FeedbackActor(ActorConfig(learn_w_act=True, w_act=w0, w_act_entries="couplings",
+                                      w_act_bound=0.3))  # fmt: skip
+    with torch.no_grad():
+        actor.w_act.add_(torch.full((12, 12), 0.5))
+        actor.w_act[0, 5] -= 1.0  # a change of -0.5, beyond the bound the other way
+    actor.clip_()
+    w, init = actor.w_act.detach(), torch.tensor(w0)
+    for i in range(12):
+        for j in range(12):
+            if i // 2 == j // 2:  # inside an oscillator: untouched
+                assert w[i, j] == pytest.approx(float(init[i, j]), abs=1e-6)
+            else:  # a coupling: moved, clipped to the bound
+                want = 0.3 if (i, j) != (0, 5) else -0.3
+                assert w[i, j] - init[i, j] == pytest.approx(want, abs=1e-6)
+    assert "w_act_init" not in actor.state_dict()  # rebuilt from the config, not saved
+    with pytest.raises(ValueError, match="actor.w_act_entries"):
+        ActorConfig(w_act_entries="diagonal")
+
+
+def test_w_act_gets_its_own_step_size():
+    """algo.w_act_lr_scale: the optimiser's W_act group steps at actor_lr x the scale (SGD:
+    the change is exactly lr x scale x the gradient)."""
+    from cpgrl.algos.cpg_actor_critic import AlgoConfig, build
+    from cpgrl.algos.critics import CriticConfig
+    from cpgrl.cpg.network import CPGConfig
+    from cpgrl.envs.virtual import VirtualEnvConfig
+
+    algo = AlgoConfig(optimizer="sgd", actor_lr=0.1, w_act_lr_scale=0.01)
+    state = build(VirtualEnvConfig(backend="native"), CPGConfig(), ActorConfig(learn_w_act=True),
+                  CriticConfig(), algo, seed=0)  # fmt: skip
+    a = state.actor
+    g0 = a.gains.detach().clone()
+    a.gains.grad = torch.ones(8)
+    a.w_act.grad = torch.ones(12, 12)
+    state.optimizer.step()
+    torch.testing.assert_close(a.gains.detach(), g0 - 0.1)
+    torch.testing.assert_close(a.w_act.detach(), torch.full((12, 12), -0.001))

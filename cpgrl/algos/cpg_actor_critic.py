@@ -60,6 +60,8 @@ class AlgoConfig:
         noise_corr: the exploration's correlation from one RL step to the next (0: white,
             the paper's; rho: an AR(1) process with the same sigma, see ``FlexorNoise``).
         actor_lr: actor step size; optimizer: ``"sgd"`` or ``"adam"``.
+        w_act_lr_scale: a learned ``W_act``'s step size is ``actor_lr`` times this (1: the
+            same as the gains'; the natural step ignores it).
         grad_normalize: ``"mean"`` (divide the summed gradient by the trajectory length)
             or ``"sum"`` (the paper's eq. 9 as written).
         grad_at: where dQ/du is taken, ``"executed"`` or ``"policy"`` (see CPGActorLoss).
@@ -115,6 +117,7 @@ class AlgoConfig:
     noise_min: float = 0.1
     noise_corr: float = 0.0
     actor_lr: float = 0.03
+    w_act_lr_scale: float = 1.0
     optimizer: str = "adam"
     grad_normalize: str = "mean"
     grad_at: str = "executed"
@@ -148,6 +151,7 @@ class AlgoConfig:
         check_float("algo.noise_min", self.noise_min, 0.0)
         check_float("algo.noise_corr", self.noise_corr, 0.0, 1.0, hi_open=True)
         check_float("algo.actor_lr", self.actor_lr, 0.0, lo_open=True)
+        check_float("algo.w_act_lr_scale", self.w_act_lr_scale, 0.0, lo_open=True)
         check_choice("algo.optimizer", self.optimizer, ("sgd", "adam"))
         check_choice("algo.grad_normalize", self.grad_normalize, ("mean", "sum"))
         check_choice("algo.grad_at", self.grad_at, ("executed", "policy"))
@@ -400,6 +404,9 @@ def build(env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, actor_cfg: ActorConfig,
     actor = FeedbackActor(actor_cfg)
     critic = make_critic(critic_cfg)
     params = [p for p in actor.parameters() if p.requires_grad]
+    if actor_cfg.learn_w_act and algo.w_act_lr_scale != 1.0:  # W_act its own step size
+        params = [{"params": [actor.gains]},
+                  {"params": [actor.w_act], "lr": algo.actor_lr * algo.w_act_lr_scale}]  # fmt: skip
     opt_cls = torch.optim.SGD if algo.optimizer == "sgd" else torch.optim.Adam
     optimizer = opt_cls(params, lr=algo.actor_lr)
     noise = FlexorNoise(algo.noise_sigma, seed=10_007 * seed + 1, corr=algo.noise_corr)

@@ -16,7 +16,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from cpgrl.cpg import matsuoka
-from cpgrl.validation import check_float
+from cpgrl.validation import check_choice, check_float
 
 PRESETS = ("taga", "zero", "random_small")
 
@@ -34,6 +34,14 @@ class ActorConfig:
         seed: seed of the ``random_small`` draw.
         learn_w_act: also learn the 12x12 ``W_act``.
         w_act: its initial value (``None``: zero), e.g. a learned one replayed.
+        w_act_entries: which entries of ``W_act`` learning may change: ``"all"``, or
+            ``"couplings"`` (only those between neurons of different oscillators: the
+            mutual inhibition and self-connections inside each flexor-extensor pair, what
+            makes a pair an oscillator, stay at their initial value).
+        w_act_bound: the learned ``W_act`` is kept within this distance of its initial
+            value, entry by entry (``None``: unbounded). With ``"couplings"`` and a bound
+            small beside Taga's weights (1-2), the structure the CPG needs is kept by
+            construction; ``cpgrl.cpg.network.free_oscillation`` measures it either way.
         gain_box: the learned gains are clipped to ``[-gain_box, gain_box]``.
     """
 
@@ -43,6 +51,8 @@ class ActorConfig:
     seed: int = 0
     learn_w_act: bool = False
     w_act: list[list[float]] | None = None
+    w_act_entries: str = "all"
+    w_act_bound: float | None = None
     gain_box: float = 10.0
 
     def __post_init__(self):
@@ -50,6 +60,9 @@ class ActorConfig:
             raise ValueError(f"unknown actor preset {self.preset!r}; choose one of {PRESETS}")
         check_float("actor.random_scale", self.random_scale, 0.0)
         check_float("actor.gain_box", self.gain_box, 0.0, lo_open=True)
+        check_choice("actor.w_act_entries", self.w_act_entries, ("all", "couplings"))
+        if self.w_act_bound is not None:
+            check_float("actor.w_act_bound", self.w_act_bound, 0.0)
         if self.gains is not None:
             initial_gains(self)  # wrong length or a non-finite gain: refused here, up front
         if self.w_act is not None:
@@ -100,6 +113,10 @@ class FeedbackActor(nn.Module):
             w_act = torch.as_tensor(self.config.w_act, dtype=torch.float32)
         if self.config.learn_w_act:
             self.w_act = nn.Parameter(w_act)
+            self.register_buffer("w_act_init", w_act.clone(), persistent=False)  # from the config
+            self.register_buffer(
+                "w_act_mask", w_act_mask(self.config.w_act_entries), persistent=False
+            )
         else:
             self.register_buffer("w_act", w_act)
         self.register_buffer("basis", torch.as_tensor(matsuoka.FEEDBACK_BASIS, dtype=torch.float32))
@@ -115,8 +132,25 @@ class FeedbackActor(nn.Module):
 
     @torch.no_grad()
     def clip_(self) -> None:
-        """Project the gains onto the box ``[-gain_box, gain_box]``."""
+        """Project the gains onto the box ``[-gain_box, gain_box]``, and a learned
+        ``W_act`` onto its allowed entries and bound (``w_act_entries``, ``w_act_bound``)."""
         self.gains.clamp_(-self.config.gain_box, self.config.gain_box)
+        if self.config.learn_w_act:
+            change = (self.w_act - self.w_act_init) * self.w_act_mask
+            if self.config.w_act_bound is not None:
+                change.clamp_(-self.config.w_act_bound, self.config.w_act_bound)
+            self.w_act.copy_(self.w_act_init + change)
+
+
+def w_act_mask(entries: str) -> torch.Tensor:
+    """``(12, 12)`` ones where learning may change ``W_act``: everywhere (``"all"``) or
+    between neurons of different oscillators (``"couplings"``; neurons ``2i, 2i + 1`` are
+    oscillator ``i``'s flexor and extensor)."""
+    n = matsuoka.N_NEURONS
+    if entries == "all":
+        return torch.ones(n, n)
+    osc = torch.arange(n) // 2
+    return (osc[:, None] != osc[None, :]).float()
 
 
 class FeedbackPopulation(nn.Module):
