@@ -390,3 +390,22 @@ def test_the_advantage_actor_ascends_the_score_weighted_by_the_advantage():
     j = torch.einsum("gis,ts->tig", actor.basis[:, 0::2, :], td["sensors"])
     want = -torch.einsum("t,tig,ti->g", adv, j, eps) / 0.4**2 / 9
     torch.testing.assert_close(grad, want, rtol=1e-4, atol=1e-5)
+
+
+def test_a_run_that_stopped_learns_nothing_more_when_resumed():
+    """A run that stopped at its first walk (or settled), resumed with the same budget,
+    runs no further episode: its history and actor stay as they were (a resume once
+    trained one extra episode)."""
+    state, algo = small_run(6, stop_on_walk=True)
+    train(state, algo)
+    state.first_walk = 2  # as if the walk test had passed at episode 2
+    algo.episodes = 9  # budget left: only the stop rule holds it
+    before = (state.episode, len(state.history), state.actor.gains.detach().clone())
+    out = train(state, algo)
+    assert (state.episode, len(state.history)) == before[:2]
+    torch.testing.assert_close(state.actor.gains.detach(), before[2])
+    assert out["episodes"] == before[0]
+    state.first_walk, algo.stop_on_walk = None, False  # nothing stops it: it runs on
+    algo.episodes = before[0] + 2
+    train(state, algo)
+    assert state.episode == before[0] + 2

@@ -459,7 +459,8 @@ def train(
     policy = exploration_policy(actor, state.noise)
     max_steps = env.config.max_steps
     n_batch = algo.rollout_batch
-    while state.episode < algo.episodes:
+    # a resumed run that had already stopped (its first walk, or settled) learns no more
+    while state.episode < algo.episodes and not _should_stop(state, algo):
         t0 = time.perf_counter()
         # --- phase 1: roll out episodes with the actor fixed, plus exploration noise
         # (env.fast_rollout: torchrl's env.rollout to the bit, without its per-step cost)
