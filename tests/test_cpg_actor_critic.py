@@ -409,3 +409,25 @@ def test_a_run_that_stopped_learns_nothing_more_when_resumed():
     algo.episodes = before[0] + 2
     train(state, algo)
     assert state.episode == before[0] + 2
+
+
+def test_the_step_shrinks_once_the_first_walk_test_passes():
+    """algo.step_after_walk: from Taga's gains the walk test passes after episode 1; from
+    then on the optimiser's lr is 0.01 x 0.25, and the scale is in the saved state (a
+    resumed run keeps the smaller step)."""
+    from cpgrl.evaluate import EvalConfig
+    from cpgrl.gait import WalkCriterion
+
+    algo = AlgoConfig(episodes=3, eval_every=2, eval_min_gap=10**6, result_every=1000,
+                      noise_sigma=0.05, actor_lr=0.01, step_after_walk=0.25,
+                      stop_when_settled=False)  # fmt: skip
+    env = VirtualEnvConfig(episode_s=0.5, backend="native")
+    state = build(env, CPGConfig(), ActorConfig(preset="taga"), CriticConfig(), algo, seed=0)
+    crit = WalkCriterion(duration_s=4.0, window_s=2.0, min_touchdowns=1)
+    out = train(state, algo, crit, EvalConfig(push_impulses_ns=[20.0], long_s=4.0))
+    assert out["episodes_to_walk"] == 1
+    assert state.optimizer.param_groups[0]["lr"] == pytest.approx(0.0025)
+    fresh = build(env, CPGConfig(), ActorConfig(preset="taga"), CriticConfig(), algo, seed=0)
+    fresh.load_state_dict(state.state_dict())
+    assert fresh.step_scale == 0.25
+    assert fresh.optimizer.param_groups[0]["lr"] == pytest.approx(0.0025)

@@ -60,6 +60,10 @@ class AlgoConfig:
         noise_corr: the exploration's correlation from one RL step to the next (0: white,
             the paper's; rho: an AR(1) process with the same sigma, see ``FlexorNoise``).
         actor_lr: actor step size; optimizer: ``"sgd"`` or ``"adam"``.
+        step_after_walk: once the walk test first passes, the actor's step (Adam's or
+            SGD's learning rate, or ``cpg_nac``'s natural step) is multiplied by this (1:
+            unchanged). A large step finds a walk sooner but keeps moving the gains after
+            it; a smaller one after the first walk lets the late phase settle.
         w_act_lr_scale: a learned ``W_act``'s step size is ``actor_lr`` times this (1: the
             same as the gains'; the natural step ignores it).
         grad_normalize: ``"mean"`` (divide the summed gradient by the trajectory length)
@@ -118,6 +122,7 @@ class AlgoConfig:
     noise_corr: float = 0.0
     actor_lr: float = 0.03
     w_act_lr_scale: float = 1.0
+    step_after_walk: float = 1.0
     optimizer: str = "adam"
     grad_normalize: str = "mean"
     grad_at: str = "executed"
@@ -152,6 +157,7 @@ class AlgoConfig:
         check_float("algo.noise_corr", self.noise_corr, 0.0, 1.0, hi_open=True)
         check_float("algo.actor_lr", self.actor_lr, 0.0, lo_open=True)
         check_float("algo.w_act_lr_scale", self.w_act_lr_scale, 0.0, lo_open=True)
+        check_float("algo.step_after_walk", self.step_after_walk, 0.0, lo_open=True)
         check_choice("algo.optimizer", self.optimizer, ("sgd", "adam"))
         check_choice("algo.grad_normalize", self.grad_normalize, ("mean", "sum"))
         check_choice("algo.grad_at", self.grad_at, ("executed", "policy"))
@@ -343,6 +349,7 @@ class TrainState:
     settled: dict | None = None  # {"episode", "result_episode"}: where the result settled
     fisher: torch.Tensor | None = None  # cpg_nac: sum of E[J^T J] over the update's episodes
     scores: list = dataclasses.field(default_factory=list)  # compatible: [(psi_ep, R_ep)]
+    step_scale: float = 1.0  # algo.step_after_walk once the first walk test passed
 
     def state_dict(self) -> dict:
         return {
@@ -369,6 +376,7 @@ class TrainState:
             "settled": self.settled,
             "fisher": None if self.fisher is None else self.fisher.clone(),
             "scores": [(a.clone(), r) for a, r in self.scores],
+            "step_scale": self.step_scale,
         }
 
     def load_state_dict(self, sd: dict) -> None:
@@ -393,6 +401,7 @@ class TrainState:
         self.settled = sd["settled"]
         self.fisher = sd["fisher"]
         self.scores = list(sd["scores"])
+        self.step_scale = sd.get("step_scale", 1.0)  # absent from older checkpoints
 
 
 def build(env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, actor_cfg: ActorConfig,
@@ -575,10 +584,11 @@ def _learn(state: TrainState, algo: AlgoConfig, loss_fn: CPGActorLoss, policy, t
             if compatible:  # until the window has more episodes than parameters, wait
                 n_par = sum(q.numel() for q in _learned(actor).values())
                 lstats_nat = ({} if len(state.scores) <= n_par else
-                              compatible_step(actor, state.scores, state.fisher, algo))  # fmt: skip
+                              compatible_step(actor, state.scores, state.fisher, algo,
+                                              state.step_scale))  # fmt: skip
                 state.fisher = None
             elif algo.name == "cpg_nac":
-                lstats_nat = natural_step(actor, state.fisher, algo)
+                lstats_nat = natural_step(actor, state.fisher, algo, state.step_scale)
                 state.fisher = None
             else:
                 state.optimizer.step()
@@ -620,6 +630,10 @@ def _learn(state: TrainState, algo: AlgoConfig, loss_fn: CPGActorLoss, policy, t
         first = ev["walks"] and state.first_walk is None
         if first:
             state.first_walk = ep + 1  # episodes of learning before the passed test
+            if algo.step_after_walk != 1.0:  # the optimiser's lr is saved with its state
+                state.step_scale = algo.step_after_walk
+                for group in state.optimizer.param_groups:
+                    group["lr"] *= algo.step_after_walk
             state.first_walk_gains = [float(g) for g in actor.gains.detach()]
             state.first_walk_actor = _actor_copy(actor)
             log.info("walks after %d episodes: gains %s", ep + 1, actor.gains.tolist())
@@ -648,7 +662,8 @@ def fisher(actor: FeedbackActor, td: TensorDictBase) -> torch.Tensor:
     return torch.einsum("tip,tiq->pq", j.double(), j.double()) / len(j)
 
 
-def natural_step(actor: FeedbackActor, f: torch.Tensor, algo: AlgoConfig) -> dict:
+def natural_step(actor: FeedbackActor, f: torch.Tensor, algo: AlgoConfig,
+                 scale: float = 1.0) -> dict:  # fmt: skip
     """``psi += natural_step * F^-1 g / sqrt(g^T F^-1 g)`` with ``g`` the ascent direction
     (minus the accumulated loss gradient) and ``F`` damped: a step of fixed length in
     the Fisher metric. Returns its diagnostics."""
@@ -658,7 +673,7 @@ def natural_step(actor: FeedbackActor, f: torch.Tensor, algo: AlgoConfig) -> dic
     fd = f + damp * torch.eye(len(f), dtype=f.dtype)
     nat = torch.linalg.solve(fd, g)
     norm = float(torch.sqrt(torch.clamp(g @ nat, min=1e-30)))
-    _add_flat(actor, algo.natural_step * nat / norm)
+    _add_flat(actor, scale * algo.natural_step * nat / norm)
     return {"natural_gradient_norm": norm}
 
 
@@ -672,7 +687,8 @@ def score(actor: FeedbackActor, td: TensorDictBase, sigma: float) -> torch.Tenso
     return torch.cat([g.reshape(-1) for g in grads]).double() / max(sigma, 1e-12) ** 2
 
 
-def compatible_step(actor: FeedbackActor, scores: list, f: torch.Tensor, algo: AlgoConfig) -> dict:
+def compatible_step(actor: FeedbackActor, scores: list, f: torch.Tensor, algo: AlgoConfig,
+                    scale: float = 1.0) -> dict:  # fmt: skip
     """Episodic natural actor-critic (Peters & Schaal 2008): least squares ``R_ep ~
     psi_ep . w + b`` over the kept episodes; ``w`` is the natural gradient, and the step
     ``natural_step * w / sqrt(w^T F w)`` (the same length in the same metric as
@@ -689,7 +705,7 @@ def compatible_step(actor: FeedbackActor, scores: list, f: torch.Tensor, algo: A
     gram += 1e-9 * float(torch.diagonal(gram).mean()) * torch.eye(p + 1, dtype=x.dtype)
     w = torch.linalg.solve(gram, xb.T @ y)[:p]
     norm = float(torch.sqrt(torch.clamp(w @ f @ w, min=1e-30)))
-    _add_flat(actor, algo.natural_step * w / norm)
+    _add_flat(actor, scale * algo.natural_step * w / norm)
     return {"natural_gradient_norm": norm}
 
 
