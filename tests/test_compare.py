@@ -106,3 +106,19 @@ def test_success_fraction_counts_the_seeds_that_have_walked():
     runs = [{"episodes_to_walk": 4}, {"episodes_to_walk": 8}, {"episodes_to_walk": None}]
     got = success_fraction(runs, np.array([0.0, 3.0, 4.0, 7.0, 8.0, 100.0]))
     np.testing.assert_allclose(got, [0, 0, 1 / 3, 1 / 3, 2 / 3, 2 / 3])
+
+
+def test_the_advantage_actor_is_its_own_row(tmp_path):
+    """Two train.py folders of one method, one with algo.actor_signal=advantage in its
+    config.yaml: the variant is named as such, not merged with the dQ/du learner."""
+    episodic_run(tmp_path / "dq" / "s0", "cpg_actor_critic", walk_at=3)
+    episodic_run(tmp_path / "adv" / "s0", "cpg_actor_critic", walk_at=1)
+    (tmp_path / "adv" / "s0" / "config.yaml").write_text(
+        "algo:\n  name: cpg_actor_critic\n  actor_signal: advantage\n"
+    )
+    proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "compare.py"), str(tmp_path / "dq"),
+                           str(tmp_path / "adv"), "--out", str(tmp_path / "cmp")],
+                          capture_output=True, text=True, check=True)  # fmt: skip
+    rows = {r["method"]: r for r in json.loads(proc.stdout.strip().splitlines()[-1])}
+    assert set(rows) == {"cpg_actor_critic", "cpg_actor_critic (advantage actor)"}
+    assert rows["cpg_actor_critic (advantage actor)"]["episodes_to_walk_median"] == 2

@@ -99,6 +99,7 @@ def strip(history):
         ("cpg_actor_critic", {}),
         ("cpg_nac", {}),
         ("cpg_nac", {"nac_critic": "compatible", "nac_window": 9}),
+        ("cpg_actor_critic", {"actor_signal": "advantage", "step_after_walk": 0.3}),
     ],
 )
 def test_resume_reproduces_the_uninterrupted_run(name, kw):
@@ -114,7 +115,7 @@ def test_resume_reproduces_the_uninterrupted_run(name, kw):
     train(part, algo3, crit)
     saved = part.state_dict()
     assert (saved["fisher"] is not None) == (name == "cpg_nac")
-    assert len(saved["scores"]) == (9 if kw else 0)
+    assert len(saved["scores"]) == (9 if kw.get("nac_critic") else 0)
     resumed, algo6 = small_run(14, seed=0, name=name, **kw)
     torch.manual_seed(123)  # the checkpoint, not the process, must fix the randomness
     resumed.load_state_dict(saved)
@@ -431,3 +432,21 @@ def test_the_step_shrinks_once_the_first_walk_test_passes():
     fresh.load_state_dict(state.state_dict())
     assert fresh.step_scale == 0.25
     assert fresh.optimizer.param_groups[0]["lr"] == pytest.approx(0.0025)
+
+
+def test_the_advantage_actor_trains_and_its_bad_combinations_are_refused():
+    """A short run with actor_signal=advantage logs |A| and moves the gains; white noise
+    only (its score is that of white noise), and cpg_nac's natural step is not combined
+    with a projected W_act."""
+    state, algo = small_run(3, actor_signal="advantage")
+    g0 = state.actor.gains.detach().clone()
+    out = train(state, algo)
+    assert all(m["advantage_mean"] > 0 for m in out["history"])
+    assert not torch.equal(state.actor.gains.detach(), g0)
+    with pytest.raises(ValueError, match="algo.noise_corr"):
+        AlgoConfig(actor_signal="advantage", noise_corr=0.9)
+    with pytest.raises(ValueError, match="noise_sigma"):
+        AlgoConfig(actor_signal="advantage", noise_sigma=0.0)
+    with pytest.raises(ValueError, match="w_act_entries=couplings"):
+        build(VirtualEnvConfig(), CPGConfig(), ActorConfig(learn_w_act=True, w_act_entries="couplings"),
+              CriticConfig(), AlgoConfig(name="cpg_nac"), seed=0)  # fmt: skip

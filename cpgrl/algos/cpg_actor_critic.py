@@ -162,6 +162,13 @@ class AlgoConfig:
         check_choice("algo.grad_normalize", self.grad_normalize, ("mean", "sum"))
         check_choice("algo.grad_at", self.grad_at, ("executed", "policy"))
         check_choice("algo.actor_signal", self.actor_signal, ("dq_du", "advantage"))
+        if self.actor_signal == "advantage" and self.noise_corr > 0:
+            raise ValueError("algo.actor_signal=advantage scores white exploration noise: with "
+                             "algo.noise_corr > 0 its J^T eps / sigma^2 is not the score of "
+                             "the AR(1) noise; set algo.noise_corr=0")  # fmt: skip
+        if self.actor_signal == "advantage" and self.noise_sigma <= 0:
+            raise ValueError("algo.actor_signal=advantage learns from the exploration noise: "
+                             "algo.noise_sigma must be above 0")  # fmt: skip
         check_int("algo.critic_warmup", self.critic_warmup, 0)
         check_int("algo.episodes_per_update", self.episodes_per_update, 1)
         check_int("algo.rollout_batch", self.rollout_batch, 1)
@@ -300,13 +307,17 @@ class CPGAdvantageLoss(LossModule):
         return TensorDict({"loss_actor": -total, "q_mean": td["value"].mean().float(),
                            "advantage_mean": adv.abs().mean()}, batch_size=[])  # fmt: skip
 
+    # (``q_mean`` here is V, the critic at the actor's own action; ``advantage_mean`` the
+    # mean of |A_t|)
+
 
 @torch.no_grad()
 def nstep_advantage(critic: Critic, td: TensorDictBase, bootstrap: TensorDictBase | None,
                     gamma: float, nstep: int) -> TensorDictBase:  # fmt: skip
     """Writes ``"advantage"`` and ``"value"`` ``(T,)`` into the trajectory ``td``:
-    ``A_t = G_t - V(S_t)`` with ``G_t`` the critic's own n-step target
-    (:func:`~cpgrl.algos.critics.nstep_target`, bootstrapped with ``Q`` of the executed
+    ``A_t = G_t - V(S_t)`` with ``G_t`` the n-step target the critic trains on
+    (:func:`~cpgrl.algos.critics.nstep_target`; its ``Q`` is the critic's after its pass
+    over the episode, not before each step as in the update; bootstrapped with ``Q`` of the executed
     ``z_{t+n}``, or of ``bootstrap`` past the end unless terminal) and ``V(S_t) = Q(S_t,
     pi(S_t))``, the critic at the actor's own action (no exploration). Returns ``td``."""
     from cpgrl.algos.critics import nstep_target
@@ -407,6 +418,11 @@ class TrainState:
 def build(env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, actor_cfg: ActorConfig,
           critic_cfg: CriticConfig, algo: AlgoConfig, seed: int) -> TrainState:  # fmt: skip
     """Construct a fresh run: env, actor, critic, optimiser, noise (all seeded)."""
+    if algo.name == "cpg_nac" and actor_cfg.learn_w_act and actor_cfg.w_act_entries != "all":
+        raise ValueError("algo=cpg_nac takes its natural step over every learned parameter; "
+                         "with actor.w_act_entries=couplings the projection afterwards would "
+                         "change its direction and length: use algo=cpg_actor_critic, or "
+                         "actor.w_act_entries=all")  # fmt: skip
     torch.manual_seed(seed)
     bs = (algo.rollout_batch,) if algo.rollout_batch > 1 else ()
     env = VirtualBipedEnv(env_cfg, cpg_cfg, batch_size=bs, seed=seed)

@@ -39,9 +39,10 @@ class ActorConfig:
             mutual inhibition and self-connections inside each flexor-extensor pair, what
             makes a pair an oscillator, stay at their initial value).
         w_act_bound: the learned ``W_act`` is kept within this distance of its initial
-            value, entry by entry (``None``: unbounded). With ``"couplings"`` and a bound
-            small beside Taga's weights (1-2), the structure the CPG needs is kept by
-            construction; ``cpgrl.cpg.network.free_oscillation`` measures it either way.
+            value, entry by entry (``None``: unbounded). ``"couplings"`` keeps each
+            oscillator's own weights; the couplings between oscillators still move, within
+            the bound, so whether the CPG still oscillates is measured
+            (``cpgrl.cpg.network.free_oscillation``), not guaranteed.
         gain_box: the learned gains are clipped to ``[-gain_box, gain_box]``.
     """
 
@@ -135,7 +136,8 @@ class FeedbackActor(nn.Module):
         """Project the gains onto the box ``[-gain_box, gain_box]``, and a learned
         ``W_act`` onto its allowed entries and bound (``w_act_entries``, ``w_act_bound``)."""
         self.gains.clamp_(-self.config.gain_box, self.config.gain_box)
-        if self.config.learn_w_act:
+        if self.config.learn_w_act and (self.config.w_act_entries != "all"
+                                        or self.config.w_act_bound is not None):  # fmt: skip
             change = (self.w_act - self.w_act_init) * self.w_act_mask
             if self.config.w_act_bound is not None:
                 change.clamp_(-self.config.w_act_bound, self.config.w_act_bound)

@@ -38,14 +38,21 @@ CONTROL_DT = 0.03  # s per RL step of the default virtual system (PPO rows are p
 
 
 def label(summary: dict, run: Path | None = None) -> str:
-    """The method's row name: PPO's carries its reward when it is not the paper's. (A
-    train.py summary written before it named ``algo.name`` is named from config.yaml.)"""
+    """The method's row name: PPO's carries its reward when it is not the paper's, a
+    train.py run its actor signal when it is the likelihood-ratio one (read from its
+    config.yaml, as is ``algo.name`` for a summary written before it named it)."""
     method = summary.get("method", "cpg_actor_critic")
-    if method == "cpg_actor_critic" and run is not None and (run / "config.yaml").is_file():
+    if (
+        method in ("cpg_actor_critic", "cpg_nac")
+        and run is not None
+        and (run / "config.yaml").is_file()
+    ):
         from omegaconf import OmegaConf
 
-        method = str(OmegaConf.select(OmegaConf.load(run / "config.yaml"), "algo.name",
-                                      default=method))  # fmt: skip
+        cfg = OmegaConf.load(run / "config.yaml")
+        method = str(OmegaConf.select(cfg, "algo.name", default=method))
+        if OmegaConf.select(cfg, "algo.actor_signal", default="dq_du") == "advantage":
+            method = f"{method} (advantage actor)"  # the likelihood-ratio variant
     reward = summary.get("reward", "paper")
     return method if reward == "paper" else f"{method} ({reward} reward)"
 

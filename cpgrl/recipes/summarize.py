@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import statistics
 from pathlib import Path
 
@@ -60,17 +61,24 @@ def read_run(run: Path) -> dict:
         **counts,
         "frames": int(rows[-1]["frames"]) if rows and "frames" in rows[0] else None,
         # the last row's return: PPO's batch mean per episode, else the last episode's
-        "last_return": (
-            float(rows[-1].get("mean_episode_return") or rows[-1].get("return") or "nan")
-            if rows
-            else None
-        ),  # fmt: skip
+        "last_return": _number(rows[-1].get("mean_episode_return") or rows[-1].get("return"))
+        if rows
+        else None,  # fmt: skip
         "done": bool(summary),
         "result": summary.get("result"),
         "final": summary.get("final"),
         "walk_tests_last_500": summary.get("walk_tests_last_500"),
         "settled_episode": (summary.get("settled") or {}).get("episode"),
     }
+
+
+def _number(text: str | None) -> float | None:
+    """A CSV cell as a finite float, else None (JSON has no NaN)."""
+    try:
+        x = float(text)
+    except (TypeError, ValueError):
+        return None
+    return x if math.isfinite(x) else None
 
 
 def _controller(ev: dict | None) -> str:
