@@ -332,3 +332,24 @@ def test_a_second_process_in_a_running_runs_folder_is_refused(tmp_path):
                           capture_output=True, text=True)  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert (out / "summary.json").is_file()
+
+
+def test_a_run_saved_before_a_key_existed_resumes(tmp_path):
+    """A run folder written before cpgrl added a key to a group (its config.yaml lacks
+    algo.step_after_walk): resuming with the same group override continues it (the run
+    keeps the key's default); a real change of the new key is still refused."""
+    from omegaconf import OmegaConf
+
+    from cpgrl.recipes.runfolder import RunError, resumed_config
+
+    (tmp_path / "config.yaml").write_text("algo:\n  name: cpg_nac\n  episodes: 3000\nseed: 6\n")
+    current = OmegaConf.create({"algo": {"name": "cpg_nac", "episodes": 3000,
+                                         "step_after_walk": 1.0}, "seed": 6})  # fmt: skip
+    cfg, changed = resumed_config(tmp_path, current, ("algo.episodes",), ["algo=cpg_nac", "seed=6"])
+    assert changed == {} and OmegaConf.select(cfg, "algo.step_after_walk") is None
+    current.algo.step_after_walk = 0.3
+    with pytest.raises(RunError, match="algo.step_after_walk"):
+        resumed_config(tmp_path, current, ("algo.episodes",), ["algo.step_after_walk=0.3"])
+    with pytest.raises(RunError, match="differ from it: algo "):  # the group itself changed
+        current.algo.name = "cpg_actor_critic"
+        resumed_config(tmp_path, current, ("algo.episodes",), ["algo=cpg_actor_critic"])

@@ -147,6 +147,15 @@ def _plain(node):
     return node
 
 
+def _same(old, new) -> bool:
+    """Equal, but for keys a newer cpgrl added to a config group: absent from the saved
+    run's config, the run continues with their defaults, so a group override (``algo=...``)
+    that brings them in differs from nothing the run was started with."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        return all(k in new and _same(v, new[k]) for k, v in old.items())
+    return old == new
+
+
 def resumed_config(out: Path, current: DictConfig, resumable: tuple[str, ...],
                    overrides: list[str] | None = None) -> tuple[DictConfig, dict]:  # fmt: skip
     """The run's own config (``out/config.yaml``) with the command line's changes to the
@@ -179,7 +188,7 @@ def resumed_config(out: Path, current: DictConfig, resumable: tuple[str, ...],
             continue
         new = _plain(OmegaConf.select(current, key, default=None))
         old = _plain(OmegaConf.select(saved, key, default=None))
-        if new == old:
+        if _same(old, new):
             continue
         if key in resumable:
             changed[key] = [old, new]
