@@ -41,6 +41,10 @@ STEPS: dict[str, tuple[str, list[str]]] = {
         "experiments/summarize.py {out}/cpg_actor_critic --json {out}/cpg_actor_critic.json",
         "experiments/summarize.py {out}/cpg_nac --json {out}/cpg_nac.json",
     ]),
+    "advantage": ("docs/learning.md (the likelihood-ratio actor, algo=advantage, ten seeds)", [
+        "experiments/train.py -m experiment=learning_ten_seeds algo=advantage hydra.sweep.dir={out}/advantage",
+        "experiments/summarize.py {out}/advantage --json {out}/advantage.json",
+    ]),
     "cmaes": ("docs/learning.md (the CMA-ES yardstick, both backends)", [
         "experiments/train_cmaes.py -m experiment=cmaes_ten_seeds hydra.sweep.dir={out}/native",
         "experiments/train_cmaes.py -m experiment=cmaes_ten_seeds env.backend=bullet "
@@ -79,6 +83,7 @@ STEPS: dict[str, tuple[str, list[str]]] = {
         "experiments/train_ppo.py -m experiment=ppo_five_seeds ppo.env=virtual ppo.frames=500000 "
         "hydra.sweep.dir={out}/virtual_paper_500k",
         "experiments/train_ppo.py -m experiment=ppo_settings_sweep hydra.sweep.dir={out}/settings_sweep",
+        "experiments/summarize.py {out}/virtual_paper_500k --json {out}/virtual_paper_500k.json",
         "experiments/summarize.py {out}/settings_sweep --json {out}/settings_sweep.json",
     ]),
     "compare": ("docs/results.md (the table and the curves)", [
