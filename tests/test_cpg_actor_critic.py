@@ -283,14 +283,21 @@ def test_the_natural_step_has_its_length_in_the_fisher_metric():
     assert float(torch.nn.functional.cosine_similarity(d, nat, dim=0)) > 1 - 1e-5
 
 
+def explored_batch(actor, t, seed, noise_seed, sigma):
+    """A fake trajectory whose action is the actor's mean plus mirrored flexor noise
+    ``eps`` (returned with it)."""
+    td = fake_batch(t=t, seed=seed)
+    mean = actor(td["sensors"], td["cpg", "y"]).detach()
+    eps = torch.randn(t, 6, generator=torch.Generator().manual_seed(noise_seed)) * sigma
+    td["action_mean"] = mean
+    td["action"] = mean + torch.stack([eps, -eps], -1).reshape(t, 12)
+    return td, eps
+
+
 def test_compatible_features_are_the_score_of_the_gaussian_exploration():
     """sum_t J_t^T eps_t / sigma^2 with J_t the basis contracted with S_t (closed form)."""
     actor = FeedbackActor(ActorConfig(preset="random_small", seed=2))
-    td = fake_batch(t=11, seed=6)
-    mean = actor(td["sensors"], td["cpg", "y"]).detach()
-    eps = torch.randn(11, 6, generator=torch.Generator().manual_seed(7)) * 0.3
-    td["action_mean"] = mean
-    td["action"] = mean + torch.stack([eps, -eps], -1).reshape(11, 12)
+    td, eps = explored_batch(actor, 11, seed=6, noise_seed=7, sigma=0.3)
     j = torch.einsum("gis,ts->tig", actor.basis.double()[:, 0::2, :], td["sensors"].double())
     want = torch.einsum("tig,ti->g", j, eps.double()) / 0.3**2
     torch.testing.assert_close(score(actor, td, 0.3), want, rtol=1e-5, atol=1e-5)
@@ -378,11 +385,7 @@ def test_the_advantage_actor_ascends_the_score_weighted_by_the_advantage():
     from cpgrl.algos.cpg_actor_critic import CPGAdvantageLoss
 
     actor = FeedbackActor(ActorConfig(preset="random_small", seed=2))
-    td = fake_batch(t=9, seed=8)
-    mean = actor(td["sensors"], td["cpg", "y"]).detach()
-    eps = torch.randn(9, 6, generator=torch.Generator().manual_seed(3)) * 0.4
-    td["action_mean"] = mean
-    td["action"] = mean + torch.stack([eps, -eps], -1).reshape(9, 12)
+    td, eps = explored_batch(actor, 9, seed=8, noise_seed=3, sigma=0.4)
     adv = torch.linspace(-1.0, 2.0, 9)
     td["advantage"], td["value"] = adv, torch.zeros(9)
     (grad,) = torch.autograd.grad(
