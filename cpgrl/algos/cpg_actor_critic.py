@@ -428,10 +428,11 @@ def build(env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, actor_cfg: ActorConfig,
     env = VirtualBipedEnv(env_cfg, cpg_cfg, batch_size=bs, seed=seed)
     actor = FeedbackActor(actor_cfg)
     critic = make_critic(critic_cfg)
-    params = [p for p in actor.parameters() if p.requires_grad]
     if actor_cfg.learn_w_act and algo.w_act_lr_scale != 1.0:  # W_act its own step size
         params = [{"params": [actor.gains]},
                   {"params": [actor.w_act], "lr": algo.actor_lr * algo.w_act_lr_scale}]  # fmt: skip
+    else:
+        params = [p for p in actor.parameters() if p.requires_grad]
     opt_cls = torch.optim.SGD if algo.optimizer == "sgd" else torch.optim.Adam
     optimizer = opt_cls(params, lr=algo.actor_lr)
     noise = FlexorNoise(algo.noise_sigma, seed=10_007 * seed + 1, corr=algo.noise_corr)

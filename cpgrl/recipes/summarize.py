@@ -19,9 +19,10 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 import statistics
 from pathlib import Path
+
+from cpgrl.recipes.runfolder import dumps  # strict JSON: null for NaN
 
 
 def runs_in(path: Path) -> list[Path]:
@@ -61,7 +62,7 @@ def read_run(run: Path) -> dict:
         **counts,
         "frames": int(rows[-1]["frames"]) if rows and "frames" in rows[0] else None,
         # the last row's return: PPO's batch mean per episode, else the last episode's
-        "last_return": _number(rows[-1].get("mean_episode_return") or rows[-1].get("return"))
+        "last_return": float(rows[-1].get("mean_episode_return") or rows[-1].get("return") or "nan")
         if rows
         else None,  # fmt: skip
         "done": bool(summary),
@@ -70,15 +71,6 @@ def read_run(run: Path) -> dict:
         "walk_tests_last_500": summary.get("walk_tests_last_500"),
         "settled_episode": (summary.get("settled") or {}).get("episode"),
     }
-
-
-def _number(text: str | None) -> float | None:
-    """A CSV cell as a finite float, else None (JSON has no NaN)."""
-    try:
-        x = float(text)
-    except (TypeError, ValueError):
-        return None
-    return x if math.isfinite(x) else None
 
 
 def _controller(ev: dict | None) -> str:
@@ -145,8 +137,8 @@ def main(argv: list[str] | None = None) -> dict:
           f"{agg['result_survives_60']}/{agg['runs']}; final walks {agg['final_walks']}/"
           f"{agg['runs']}, survives +-60 N s {agg['final_survives_60']}/{agg['runs']}")  # fmt: skip
     if args.json:
-        Path(args.json).write_text(json.dumps({"runs": runs, "aggregate": agg}, indent=1))
-    print(json.dumps(agg))
+        Path(args.json).write_text(dumps({"runs": runs, "aggregate": agg}, indent=1))
+    print(dumps(agg))
     return agg
 
 
