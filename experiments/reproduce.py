@@ -89,7 +89,7 @@ STEPS: dict[str, tuple[str, list[str]]] = {
     "compare": ("docs/results.md (the table and the curves)", [
         "experiments/train.py -m experiment=learning_ten_seeds algo.stop_on_walk=true "
         "hydra.sweep.dir={out}/cac_stop_on_walk",
-        "experiments/compare.py {out}/cac_stop_on_walk reproduce/cmaes/native "
+        "experiments/compare.py {out}/cac_stop_on_walk reproduce/advantage/advantage reproduce/cmaes/native "
         "reproduce/ppo/cpg_paper reproduce/ppo/cpg_paper_500k reproduce/ppo/virtual_paper_500k "
         "reproduce/ppo/torque_paper reproduce/ppo/torque_locomotion --out {out}",
     ]),
