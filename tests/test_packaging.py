@@ -1,5 +1,5 @@
 """The package outside the source checkout: a wheel (not editable) holds the recipes and
-their configs, and its console script trains from an empty folder."""
+their configs; installed into a fresh venv, its console script trains from an empty folder."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_a_wheel_trains_from_an_empty_folder(tmp_path):
+def test_the_wheel_in_a_fresh_venv_trains_from_an_empty_folder_by_its_console_script(tmp_path):
     wheels, src = tmp_path / "wheels", tmp_path / "src"
     # a copy of the tracked sources: the build writes build/ and *.egg-info/ beside them
     files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True,
@@ -28,23 +28,33 @@ def test_a_wheel_trains_from_an_empty_folder(tmp_path):
     (wheel,) = wheels.glob("cpgrl-*.whl")
     with zipfile.ZipFile(wheel) as z:
         names = z.namelist()
-        entry = next(n for n in names if n.endswith("entry_points.txt"))
-        scripts = z.read(entry).decode()
-        z.extractall(tmp_path / "site")
+        scripts = z.read(next(n for n in names if n.endswith("entry_points.txt"))).decode()
     assert "cpgrl-train = cpgrl.recipes.train:main" in scripts
     for name in ("cpgrl/conf/train.yaml", "cpgrl/conf/algo/cpg_actor_critic.yaml",
                  "cpgrl/urdf/taga_biped.urdf", "cpgrl/envs/physics/native.py"):  # fmt: skip
         assert name in names, name
+    # pip install <wheel> into a fresh venv (not editable). The dependencies come from this
+    # environment's site-packages through a .pth file (no network here); a .pth file's own
+    # directory entries are not site dirs, so this checkout's editable install stays out.
+    venv = tmp_path / "venv"
+    subprocess.run(
+        [sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True, timeout=120
+    )
+    vpy = venv / "bin" / "python"
+    vsite = Path(subprocess.run([str(vpy), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                                capture_output=True, text=True, check=True).stdout.strip())  # fmt: skip
+    deps = [p for p in sys.path if p.endswith("site-packages")]
+    (vsite / "_deps_from_parent.pth").write_text("\n".join(deps) + "\n")
+    subprocess.run([sys.executable, "-m", "pip", "--python", str(vpy), "install", "-q", "--no-deps",
+                    "--no-index", str(wheel)], check=True, capture_output=True, timeout=300)  # fmt: skip
     empty = tmp_path / "empty"
     empty.mkdir()
-    env = {**os.environ, "PYTHONPATH": str(tmp_path / "site")}
-    where = subprocess.run([sys.executable, "-c", "import cpgrl; print(cpgrl.__file__)"], cwd=empty,
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    where = subprocess.run([str(vpy), "-c", "import cpgrl; print(cpgrl.__file__)"], cwd=empty,
                            env=env, capture_output=True, text=True, check=True).stdout  # fmt: skip
-    assert where.startswith(str(tmp_path / "site"))  # the wheel's copy, not the checkout
-    # what the console script runs (cpgrl-train = cpgrl.recipes.train:main)
-    proc = subprocess.run([sys.executable, "-c", "from cpgrl.recipes.train import main; main()",
-                           "algo.episodes=3", "env.episode_s=0.3", "video.enabled=false",
-                           "evaluation.long_s=1", "evaluation.push_impulses_ns=[20]",
+    assert where.startswith(str(vsite)), where  # the installed copy, not the checkout
+    proc = subprocess.run([str(venv / "bin" / "cpgrl-train"), "algo.episodes=3", "env.episode_s=0.3",
+                           "video.enabled=false", "evaluation.long_s=1", "evaluation.push_impulses_ns=[20]",
                            "criterion.duration_s=1", "criterion.window_s=0.5"],
                           cwd=empty, env=env, capture_output=True, text=True, timeout=300)  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-3000:]
