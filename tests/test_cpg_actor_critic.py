@@ -345,6 +345,26 @@ def test_correlated_noise_is_ar1_with_the_same_sigma():
     )
 
 
+def test_antithetic_noise_mirrors_the_first_half_of_the_batch():
+    """A batch of 4: rollouts 2, 3 get exactly minus rollouts 0, 1's noise, drawn as
+    sigma * randn(2, 6) from the generator (so each rollout's marginal is N(0, sigma^2));
+    with corr the AR(1) state stays mirrored; an odd batch, or rollout_batch 1, is refused."""
+    noise, ref = FlexorNoise(0.5, seed=5, antithetic=True), torch.Generator().manual_seed(5)
+    eps = noise(torch.zeros(4, 12))[:, 0::2]
+    half = 0.5 * torch.randn(2, 6, generator=ref)
+    torch.testing.assert_close(eps, torch.cat([half, -half]))
+    ar = FlexorNoise(0.5, seed=5, corr=0.9, antithetic=True)
+    for _ in range(20):
+        e = ar(torch.zeros(6, 12))[:, 0::2]
+        torch.testing.assert_close(e[3:], -e[:3])
+    with pytest.raises(ValueError, match="even batch"):
+        noise(torch.zeros(3, 12))
+    with pytest.raises(ValueError, match="algo.rollout_batch"):
+        AlgoConfig(noise_antithetic=True, rollout_batch=3, episodes_per_update=3)
+    with pytest.raises(ValueError, match="algo.rollout_batch"):
+        AlgoConfig(noise_antithetic=True)
+
+
 def test_the_advantage_is_the_critics_nstep_target_minus_its_value_at_the_mean():
     """A_t = sum_{k<n} gamma^k r_{t+k} + gamma^n Q(z_{t+n}) - Q(S_t, pi(S_t)), written out
     for a critic that is a known function (Q = 2 x the first scaled feature plus the sum

@@ -59,6 +59,11 @@ class AlgoConfig:
         noise_decay, noise_min: per-episode decay of sigma, and its floor.
         noise_corr: the exploration's correlation from one RL step to the next (0: white,
             the paper's; rho: an AR(1) process with the same sigma, see ``FlexorNoise``).
+        noise_antithetic: with ``rollout_batch`` even, the second half of a batch's
+            rollouts explores with the first half's noise negated, step for step (mirrored
+            sampling: each rollout's noise is still N(0, sigma^2), so every per-episode
+            gradient is unchanged in expectation; a pair's sum cancels the part of the
+            return that is even in the noise).
         actor_lr: actor step size; optimizer: ``"sgd"`` or ``"adam"``.
         step_after_walk: once the walk test first passes, the actor's step (Adam's or
             SGD's learning rate, or ``cpg_nac``'s natural step) is multiplied by this (1:
@@ -120,6 +125,7 @@ class AlgoConfig:
     noise_decay: float = 1.0
     noise_min: float = 0.1
     noise_corr: float = 0.0
+    noise_antithetic: bool = False
     actor_lr: float = 0.03
     w_act_lr_scale: float = 1.0
     step_after_walk: float = 1.0
@@ -177,6 +183,9 @@ class AlgoConfig:
         check_int("algo.result_every", self.result_every, 1)
         check_int("algo.settle_after", self.settle_after, 1)
         check_int("algo.checkpoint_every", self.checkpoint_every, 1)
+        if self.noise_antithetic and (self.rollout_batch < 2 or self.rollout_batch % 2):
+            raise ValueError(f"algo.noise_antithetic=true pairs rollouts of one batch: set "
+                             f"algo.rollout_batch to an even number (got {self.rollout_batch})")  # fmt: skip
         if self.episodes_per_update % self.rollout_batch:
             raise ValueError(
                 f"algo.rollout_batch ({self.rollout_batch}) must divide "
@@ -192,12 +201,17 @@ class FlexorNoise(nn.Module):
 
     With ``corr = rho > 0`` the noise is an AR(1) process in time, ``eps_t = rho eps_{t-1}
     + sqrt(1 - rho^2) xi_t`` (the same marginal ``sigma``; correlation time ``-dt / ln rho``),
-    restarted by :meth:`restart` at each episode's start."""
+    restarted by :meth:`restart` at each episode's start.
 
-    def __init__(self, sigma: float, seed: int, corr: float = 0.0):
+    With ``antithetic=True`` and a batch of even size ``2m``, rollouts ``m..2m-1`` get the
+    negated noise of rollouts ``0..m-1`` (mirrored sampling; with ``corr`` the AR(1) state
+    stays mirrored)."""
+
+    def __init__(self, sigma: float, seed: int, corr: float = 0.0, antithetic: bool = False):
         super().__init__()
         self.sigma = float(sigma)
         self.corr = float(corr)
+        self.antithetic = bool(antithetic)
         self.generator = torch.Generator().manual_seed(int(seed))
         self.register_buffer("sign", torch.tensor([1.0, -1.0]))
         self._z = None  # the AR(1) state in units of sigma
@@ -208,7 +222,16 @@ class FlexorNoise(nn.Module):
     def forward(self, action: torch.Tensor) -> torch.Tensor:
         if self.sigma <= 0:
             return action
-        xi = torch.randn(*action.shape[:-1], 6, generator=self.generator)
+        if self.antithetic:
+            if action.dim() < 2 or action.shape[0] % 2:
+                raise ValueError(f"antithetic noise needs an even batch, got actions of shape "
+                                 f"{tuple(action.shape)}")  # fmt: skip
+            half = torch.randn(
+                action.shape[0] // 2, *action.shape[1:-1], 6, generator=self.generator
+            )
+            xi = torch.cat([half, -half])
+        else:
+            xi = torch.randn(*action.shape[:-1], 6, generator=self.generator)
         if self.corr > 0:
             z = self._z
             fresh = z is None or z.shape != xi.shape
@@ -435,7 +458,12 @@ def build(env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, actor_cfg: ActorConfig,
         params = [p for p in actor.parameters() if p.requires_grad]
     opt_cls = torch.optim.SGD if algo.optimizer == "sgd" else torch.optim.Adam
     optimizer = opt_cls(params, lr=algo.actor_lr)
-    noise = FlexorNoise(algo.noise_sigma, seed=10_007 * seed + 1, corr=algo.noise_corr)
+    noise = FlexorNoise(
+        algo.noise_sigma,
+        seed=10_007 * seed + 1,
+        corr=algo.noise_corr,
+        antithetic=algo.noise_antithetic,
+    )
     return TrainState(actor, critic, optimizer, noise, env)
 
 
