@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from typing import Any
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
@@ -130,7 +131,7 @@ class TrainRunConfig:
     video: VideoConfig = field(default_factory=VideoConfig)
     evaluation: EvalConfig = field(default_factory=EvalConfig)
     seed: int = 0
-    resume: bool = False
+    resume: Any = False  # true, false or "auto" (runfolder.start_run)
     torch_threads: int = 1  # torch and the native physics kernel (set_threads)
 
     def __post_init__(self):
@@ -169,7 +170,7 @@ class PPORunConfig:
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     video: VideoConfig = field(default_factory=lambda: VideoConfig(enabled=False))
     seed: int = 0
-    resume: bool = False
+    resume: Any = False  # true, false or "auto" (runfolder.start_run)
     torch_threads: int = 1  # torch and the native physics kernel (set_threads)
 
     def __post_init__(self):

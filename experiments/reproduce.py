@@ -7,9 +7,13 @@
 
 Each step runs the commands the docs cite, in order, from the repository root, into
 ``reproduce/<step>/`` (logs in ``reproduce/<step>.log``); its last stdout line (the
-recipes' JSON) is collected into ``reproduce/summary.json``. A step whose output
-folder already holds a finished run is resumed or skipped by the recipe's own rules, so
-an interrupted reproduction is continued by running the same command again.
+recipes' JSON) is collected into ``reproduce/summary.json``. An interrupted reproduction
+is continued by running the same command again: a step whose commands all succeeded
+(``summary.json``) is skipped (``--force`` runs it again; its recipes then refuse the
+folders that hold runs, so delete ``reproduce/<step>/`` first), and the training recipes
+run with ``resume=auto`` (a run folder that holds a run is resumed, a finished one
+continues to nothing, a missing one is started). CMA-ES has no resume (a run takes a
+minute): a step interrupted inside its sweep says which folder to delete.
 """
 
 from __future__ import annotations
@@ -110,9 +114,19 @@ STEPS: dict[str, tuple[str, list[str]]] = {
 }  # fmt: skip
 
 
+RESUMING = ("experiments/train.py", "experiments/train_ppo.py")  # recipes with resume=auto
+
+
 def commands(step: str) -> list[list[str]]:
     out = f"{OUT}/{step}"
-    return [[PY, *shlex.split(c.format(out=out))] for c in STEPS[step][1]]
+    cmds = [shlex.split(c.format(out=out)) for c in STEPS[step][1]]
+    return [[PY, *c, *(["resume=auto"] if c[0] in RESUMING else [])] for c in cmds]
+
+
+def finished(entry: dict | None, step: str) -> bool:
+    """``summary.json``'s entry for ``step`` records every one of its commands, all rc 0."""
+    results = (entry or {}).get("results", [])
+    return len(results) == len(STEPS[step][1]) and all(r["rc"] == 0 for r in results)
 
 
 def run_step(step: str, dry: bool) -> dict:
@@ -141,6 +155,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--all", action="store_true", help="every step, in the order listed")
     ap.add_argument("--list", action="store_true", help="list the steps and their commands")
     ap.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
+    ap.add_argument(
+        "--force", action="store_true", help="run steps that summary.json records as done"
+    )
     args = ap.parse_args(argv)
     if args.list:
         for name, (doc, cmds) in STEPS.items():
@@ -156,6 +173,9 @@ def main(argv: list[str] | None = None) -> None:
     summary_path = ROOT / OUT / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
     for step in steps:
+        if not (args.force or args.dry_run) and finished(summary.get(step), step):
+            print(f"{step}: done already ({OUT}/summary.json); --force to run it again", flush=True)
+            continue
         summary[step] = run_step(step, args.dry_run)
         if not args.dry_run:
             summary_path.write_text(json.dumps(summary, indent=1))

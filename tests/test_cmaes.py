@@ -43,6 +43,11 @@ def test_recipe_runs(tmp_path):
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert summary["episodes"] == 6 and summary["method"] == "cmaes"
     assert (tmp_path / "episodes.csv").read_text().count("\n") == 7
+    # again into the same folder: refused, and without suggesting a resume it does not have
+    again = subprocess.run([sys.executable, str(ROOT / "experiments" / "train_cmaes.py"), *args],
+                           capture_output=True, text=True, timeout=300, cwd=ROOT)  # fmt: skip
+    assert again.returncode != 0 and "this recipe has no resume" in again.stderr
+    assert "resume=true" not in again.stderr
     from cpgrl import checkpoint
 
     state = checkpoint.load(tmp_path / "checkpoint.pt", method="cmaes")["state"]

@@ -102,6 +102,15 @@ def test_reproduce_lists_runnable_commands():
                 proc = subprocess.run([sys.executable, str(script), *args, "--cfg", "job"],
                                       capture_output=True, text=True, cwd=ROOT)  # fmt: skip
                 assert proc.returncode == 0, (cmd, proc.stderr[-1500:])
+    # the training recipes continue an interrupted step (resume=auto); CMA-ES has no resume
+    cmds = [c for step in reproduce.STEPS for c in reproduce.commands(step)]
+    assert all(("resume=auto" in c) == (c[1] in reproduce.RESUMING) for c in cmds)
+    # a step is done when summary.json records each of its commands with rc 0
+    n = len(reproduce.STEPS["advantage"][1])
+    assert reproduce.finished({"results": [{"rc": 0}] * n}, "advantage")
+    assert not reproduce.finished({"results": [{"rc": 0}] * (n - 1)}, "advantage")
+    assert not reproduce.finished({"results": [{"rc": 0}] * (n - 1) + [{"rc": 1}]}, "advantage")
+    assert not reproduce.finished(None, "advantage")
     proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "reproduce.py"), "nope"],
                           capture_output=True, text=True)  # fmt: skip
     assert proc.returncode != 0 and "unknown steps ['nope']" in proc.stderr

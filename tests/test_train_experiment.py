@@ -115,6 +115,32 @@ def test_resume_continues_the_run_with_its_own_config(tmp_path):
     assert (run / "logs" / "scalars" / "return.csv").read_text().count("\n") == 5
 
 
+def test_resume_auto_finishes_a_sweep_interrupted_part_way(tmp_path):
+    """A two-seed multirun whose seed 0 finished and whose seed 1 never started, run again
+    with resume=auto (what reproduce.py passes): seed 0's run is resumed and trains nothing
+    more (its episodes.csv unchanged), seed 1's is started and equals a plain run of seed 1;
+    without it the same command is refused; resume=maybe is refused by name."""
+    sweep, ref = tmp_path / "sweep", tmp_path / "ref"
+    assert train([*TINY, "seed=0", f"hydra.run.dir={sweep}/seed0"]).returncode == 0
+    before = rows(sweep / "seed0" / "episodes.csv")
+    multi = ["-m", *TINY, "seed=0,1", f"hydra.sweep.dir={sweep}", "hydra.sweep.subdir=seed${seed}"]
+    refused = train(multi)
+    assert refused.returncode != 0 and "already holds a run" in refused.stderr
+    proc = train([*multi, "resume=auto"])
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert rows(sweep / "seed0" / "episodes.csv") == before
+    inv0 = [json.loads(x) for x in (sweep / "seed0" / "invocations.jsonl").read_text().splitlines()]
+    assert [i["resume"] for i in inv0] == [False, True] and inv0[-1]["from_episode"] == 4
+    inv1 = [json.loads(x) for x in (sweep / "seed1" / "invocations.jsonl").read_text().splitlines()]
+    assert [i["resume"] for i in inv1] == [False]
+    assert train([*TINY, "seed=1", f"hydra.run.dir={ref}"]).returncode == 0
+    assert without_wall(rows(sweep / "seed1" / "episodes.csv")) == without_wall(
+        rows(ref / "episodes.csv")
+    )
+    bad = train([*TINY, "resume=maybe", f"hydra.run.dir={tmp_path / 'bad'}"])
+    assert bad.returncode != 0 and "resume must be true, false or auto" in bad.stderr
+
+
 def test_resume_refuses_changed_keys_and_changes_nothing(tmp_path):
     assert train([*TINY, "algo.episodes=2", f"hydra.run.dir={tmp_path}"]).returncode == 0
     before = snapshot(tmp_path)

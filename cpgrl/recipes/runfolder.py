@@ -5,7 +5,9 @@ A run folder holds one run. A fresh start into a folder that already holds one i
 refused; ``resume=true`` continues the run with the config saved in the folder (the
 command line's values are compared with it: only the keys a recipe lists as safe to
 change, such as ``algo.episodes``, may differ; any other difference is refused, naming
-each key). Every start is recorded in ``invocations.jsonl``.
+each key). ``resume=auto`` resumes where the folder holds a run and starts afresh where
+it does not: what a sweep interrupted part way needs, run again with the same command
+(``experiments/reproduce.py`` passes it). Every start is recorded in ``invocations.jsonl``.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import sys
 from pathlib import Path
 
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 # files that mean "a run lives here" (Hydra's own log and .hydra/ do not)
 RUN_FILES = ("config.yaml", "episodes.csv", "checkpoint.pt", "checkpoint.prev.pt",
@@ -123,22 +125,22 @@ def claim(out: Path) -> None:
     _CLAIMS[key] = f
 
 
-def _refuse_if_run(out: Path) -> None:
+def _refuse_if_run(out: Path, resumable: bool) -> None:
     found = existing_run_files(out)
     if found:
-        raise RunError(
-            f"{out} already holds a run ({', '.join(found)}): continue it with "
-            f"'resume=true hydra.run.dir={out}', or give a new hydra.run.dir (or delete the "
-            "folder) to start afresh"
-        )
+        how = (f"continue it with 'resume=true hydra.run.dir={out}', or give" if resumable
+               else "this recipe has no resume: give")  # fmt: skip
+        raise RunError(f"{out} already holds a run ({', '.join(found)}): {how} a new "
+                       "hydra.run.dir (or delete the folder) to start afresh")  # fmt: skip
 
 
-def check_fresh(out: Path) -> None:
+def check_fresh(out: Path, resumable: bool = True) -> None:
     """Refuse a fresh start into a folder that already holds a run or is in use, then
-    hold it (:func:`claim`; checked again once held, for a start racing this one)."""
-    _refuse_if_run(out)
+    hold it (:func:`claim`; checked again once held, for a start racing this one).
+    ``resumable``: whether the refusal may suggest ``resume=true``."""
+    _refuse_if_run(out, resumable)
     claim(out)
-    _refuse_if_run(out)
+    _refuse_if_run(out, resumable)
 
 
 def _plain(node):
@@ -366,6 +368,11 @@ def start_run(out: Path, dcfg: DictConfig, schema: type, method: str,
     ``method``: None for a run killed before its first one)."""
     from cpgrl import checkpoint
 
+    if not (isinstance(dcfg.resume, bool) or dcfg.resume == "auto"):
+        raise RunError(f"resume must be true, false or auto (got {dcfg.resume!r})")
+    if dcfg.resume == "auto":  # decided here, once: the caller reads dcfg.resume after
+        with open_dict(dcfg):
+            dcfg.resume = bool(existing_run_files(out))
     if not dcfg.resume:
         check_fresh(out)
         return run_config(dcfg), dcfg, None, {}

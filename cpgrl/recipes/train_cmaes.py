@@ -53,7 +53,7 @@ def run(dcfg: DictConfig) -> None:
     cfg: CMAESRunConfig = run_config(dcfg)
     set_threads(cfg.torch_threads)
     out = run_folder()
-    check_fresh(out)
+    check_fresh(out, resumable=False)
     save_config(out, dcfg)
     bar = Progress(total=cfg.cmaes.episodes, desc="episodes")
 
