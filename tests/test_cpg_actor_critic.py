@@ -348,7 +348,8 @@ def test_correlated_noise_is_ar1_with_the_same_sigma():
 def test_antithetic_noise_mirrors_the_first_half_of_the_batch():
     """A batch of 4: rollouts 2, 3 get exactly minus rollouts 0, 1's noise, drawn as
     sigma * randn(2, 6) from the generator (so each rollout's marginal is N(0, sigma^2));
-    with corr the AR(1) state stays mirrored; an odd batch, or rollout_batch 1, is refused."""
+    with corr the AR(1) state stays mirrored; a single step or an odd batch draws plain
+    noise; algo.noise_antithetic with an odd rollout_batch, or 1, is refused."""
     noise, ref = FlexorNoise(0.5, seed=5, antithetic=True), torch.Generator().manual_seed(5)
     eps = noise(torch.zeros(4, 12))[:, 0::2]
     half = 0.5 * torch.randn(2, 6, generator=ref)
@@ -357,8 +358,13 @@ def test_antithetic_noise_mirrors_the_first_half_of_the_batch():
     for _ in range(20):
         e = ar(torch.zeros(6, 12))[:, 0::2]
         torch.testing.assert_close(e[3:], -e[:3])
-    with pytest.raises(ValueError, match="even batch"):
-        noise(torch.zeros(3, 12))
+    # a single step (the bootstrap's) or an odd batch: plain draws from the same generator
+    g = torch.Generator()
+    g.set_state(noise.generator.get_state())
+    torch.testing.assert_close(noise(torch.zeros(12))[0::2], 0.5 * torch.randn(6, generator=g))
+    torch.testing.assert_close(
+        noise(torch.zeros(3, 12))[:, 0::2], 0.5 * torch.randn(3, 6, generator=g)
+    )
     with pytest.raises(ValueError, match="algo.rollout_batch"):
         AlgoConfig(noise_antithetic=True, rollout_batch=3, episodes_per_update=3)
     with pytest.raises(ValueError, match="algo.rollout_batch"):

@@ -205,7 +205,8 @@ class FlexorNoise(nn.Module):
 
     With ``antithetic=True`` and a batch of even size ``2m``, rollouts ``m..2m-1`` get the
     negated noise of rollouts ``0..m-1`` (mirrored sampling; with ``corr`` the AR(1) state
-    stays mirrored)."""
+    stays mirrored). An action without an even batch dimension (a single step's, such as
+    the bootstrap's after a surviving episode) gets plain noise."""
 
     def __init__(self, sigma: float, seed: int, corr: float = 0.0, antithetic: bool = False):
         super().__init__()
@@ -222,10 +223,7 @@ class FlexorNoise(nn.Module):
     def forward(self, action: torch.Tensor) -> torch.Tensor:
         if self.sigma <= 0:
             return action
-        if self.antithetic:
-            if action.dim() < 2 or action.shape[0] % 2:
-                raise ValueError(f"antithetic noise needs an even batch, got actions of shape "
-                                 f"{tuple(action.shape)}")  # fmt: skip
+        if self.antithetic and action.dim() >= 2 and action.shape[0] % 2 == 0:
             half = torch.randn(
                 action.shape[0] // 2, *action.shape[1:-1], 6, generator=self.generator
             )
