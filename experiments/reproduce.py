@@ -8,12 +8,13 @@
 Each step runs the commands the docs cite, in order, from the repository root, into
 ``reproduce/<step>/`` (logs in ``reproduce/<step>.log``); its last stdout line (the
 recipes' JSON) is collected into ``reproduce/summary.json``. An interrupted reproduction
-is continued by running the same command again: a step whose commands all succeeded
-(``summary.json``) is skipped (``--force`` runs it again; its recipes then refuse the
-folders that hold runs, so delete ``reproduce/<step>/`` first), and the training recipes
-run with ``resume=auto`` (a run folder that holds a run is resumed, a finished one
-continues to nothing, a missing one is started). CMA-ES has no resume (a run takes a
-minute): a step interrupted inside its sweep says which folder to delete.
+is continued by running the same command again: a step whose commands (as listed now)
+all succeeded is skipped, and so is each command of a cut step that succeeded; the
+training recipes run with ``resume=auto``, so a sweep cut part way resumes its cut runs,
+starts its missing ones and leaves its finished ones as they are. CMA-ES has no resume
+(a run takes a minute): a CMA-ES sweep cut part way refuses its finished seeds; delete
+its folder and run the step again. ``--force`` runs the named steps afresh: delete
+``reproduce/<step>/`` first (the recipes refuse folders that hold runs).
 """
 
 from __future__ import annotations
@@ -117,23 +118,43 @@ STEPS: dict[str, tuple[str, list[str]]] = {
 RESUMING = ("experiments/train.py", "experiments/train_ppo.py")  # recipes with resume=auto
 
 
-def commands(step: str) -> list[list[str]]:
+def commands(step: str, resume: bool = True) -> list[list[str]]:
+    """The step's commands; with ``resume``, ``resume=auto`` for the training recipes."""
     out = f"{OUT}/{step}"
     cmds = [shlex.split(c.format(out=out)) for c in STEPS[step][1]]
-    return [[PY, *c, *(["resume=auto"] if c[0] in RESUMING else [])] for c in cmds]
+    return [[PY, *c, *(["resume=auto"] if resume and c[0] in RESUMING else [])] for c in cmds]
+
+
+def _key(command: list[str]) -> list[str]:
+    return [a for a in command if a != "resume=auto"]
+
+
+def succeeded(entry: dict | None) -> list[list[str]]:
+    """The commands (without ``resume=auto``) ``summary.json``'s entry records with rc 0."""
+    return [_key(r["command"]) for r in (entry or {}).get("results", []) if r["rc"] == 0]
 
 
 def finished(entry: dict | None, step: str) -> bool:
-    """``summary.json``'s entry for ``step`` records every one of its commands, all rc 0."""
-    results = (entry or {}).get("results", [])
-    return len(results) == len(STEPS[step][1]) and all(r["rc"] == 0 for r in results)
+    """Every command the step lists now is recorded in ``entry`` as succeeded (a step
+    whose commands changed since is not finished)."""
+    done = succeeded(entry)
+    return all(_key(c[1:]) in done for c in commands(step))
 
 
-def run_step(step: str, dry: bool) -> dict:
+def run_step(step: str, dry: bool, before: dict | None = None, force: bool = False) -> dict:
+    """Run the step's commands in order (stopping at a failure); a command ``before``
+    records as succeeded is not run again (unless ``force``), its record kept."""
     (ROOT / OUT).mkdir(exist_ok=True)
+    kept = {} if force else {tuple(_key(r["command"])): r for r in (before or {}).get("results", [])
+                             if r["rc"] == 0}  # fmt: skip
     results = []
-    for cmd in commands(step):
-        print(" ".join(shlex.quote(c) for c in cmd[1:]), flush=True)
+    for cmd in commands(step, resume=not force):
+        shown = " ".join(shlex.quote(c) for c in cmd[1:])
+        if tuple(_key(cmd[1:])) in kept:
+            print(f"{shown}  (done already)", flush=True)
+            results.append(kept[tuple(_key(cmd[1:]))])
+            continue
+        print(shown, flush=True)
         if dry:
             continue
         t0 = time.perf_counter()
@@ -155,9 +176,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--all", action="store_true", help="every step, in the order listed")
     ap.add_argument("--list", action="store_true", help="list the steps and their commands")
     ap.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
-    ap.add_argument(
-        "--force", action="store_true", help="run steps that summary.json records as done"
-    )
+    ap.add_argument("--force", action="store_true",
+                    help="run the steps afresh (delete reproduce/<step>/ first)")  # fmt: skip
     args = ap.parse_args(argv)
     if args.list:
         for name, (doc, cmds) in STEPS.items():
@@ -173,11 +193,12 @@ def main(argv: list[str] | None = None) -> None:
     summary_path = ROOT / OUT / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
     for step in steps:
-        if not (args.force or args.dry_run) and finished(summary.get(step), step):
+        if not args.force and finished(summary.get(step), step):
             print(f"{step}: done already ({OUT}/summary.json); --force to run it again", flush=True)
             continue
-        summary[step] = run_step(step, args.dry_run)
+        entry = run_step(step, args.dry_run, summary.get(step), args.force)
         if not args.dry_run:
+            summary[step] = entry
             summary_path.write_text(json.dumps(summary, indent=1))
 
 

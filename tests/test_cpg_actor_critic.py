@@ -14,6 +14,7 @@ from cpgrl.algos.cpg_actor_critic import (
     FlexorNoise,
     build,
     compatible_step,
+    exploration_policy,
     fisher,
     natural_step,
     score,
@@ -369,6 +370,18 @@ def test_antithetic_noise_mirrors_the_first_half_of_the_batch():
         AlgoConfig(noise_antithetic=True, rollout_batch=3, episodes_per_update=3)
     with pytest.raises(ValueError, match="algo.rollout_batch"):
         AlgoConfig(noise_antithetic=True)
+    with pytest.raises(ValueError, match="critic_warmup"):
+        AlgoConfig(noise_antithetic=True, rollout_batch=2, episodes_per_update=2, critic_warmup=3)
+    # the recipe's wiring: build() gives the batched rollout mirrored exploration
+    algo = AlgoConfig(
+        actor_signal="advantage", noise_antithetic=True, rollout_batch=2, episodes_per_update=2
+    )
+    state = build(VirtualEnvConfig(backend="native", episode_s=0.2), CPGConfig(), ActorConfig(),
+                  CriticConfig(), algo, seed=0)  # fmt: skip
+    td = state.env.fast_rollout(exploration_policy(state.actor, state.noise), 10, until="all")
+    eps = td["action"] - td["action_mean"]  # (2, T, 12)
+    assert float(eps.abs().max()) > 0
+    torch.testing.assert_close(eps[1], -eps[0])
 
 
 def test_the_advantage_is_the_critics_nstep_target_minus_its_value_at_the_mean():

@@ -102,15 +102,29 @@ def test_reproduce_lists_runnable_commands():
                 proc = subprocess.run([sys.executable, str(script), *args, "--cfg", "job"],
                                       capture_output=True, text=True, cwd=ROOT)  # fmt: skip
                 assert proc.returncode == 0, (cmd, proc.stderr[-1500:])
-    # the training recipes continue an interrupted step (resume=auto); CMA-ES has no resume
-    cmds = [c for step in reproduce.STEPS for c in reproduce.commands(step)]
-    assert all(("resume=auto" in c) == (c[1] in reproduce.RESUMING) for c in cmds)
-    # a step is done when summary.json records each of its commands with rc 0
-    n = len(reproduce.STEPS["advantage"][1])
-    assert reproduce.finished({"results": [{"rc": 0}] * n}, "advantage")
-    assert not reproduce.finished({"results": [{"rc": 0}] * (n - 1)}, "advantage")
-    assert not reproduce.finished({"results": [{"rc": 0}] * (n - 1) + [{"rc": 1}]}, "advantage")
+    # resume=auto goes to every recipe that resumes (those that call runfolder.start_run)
+    recipe = {c[1]: ROOT / "cpgrl" / "recipes" / Path(c[1]).name
+              for step in reproduce.STEPS for c in reproduce.commands(step)}  # fmt: skip
+    resuming = {
+        cmd for cmd, src in recipe.items() if src.is_file() and "start_run(" in src.read_text()
+    }
+    assert resuming == set(reproduce.RESUMING)
+    # a step is done when summary.json records each of the commands it lists now with rc 0
+    cmds = [c[1:] for c in reproduce.commands("advantage")]
+    ok = {"results": [{"command": c, "rc": 0} for c in cmds]}
+    assert reproduce.finished(ok, "advantage")
+    assert not reproduce.finished({"results": ok["results"][:-1]}, "advantage")
+    assert not reproduce.finished({"results": [*ok["results"][:-1], {"command": cmds[-1], "rc": 1}]},
+                                  "advantage")  # fmt: skip
+    changed = [
+        {"command": [*c, "algo.actor_lr=0.2"], "rc": 0} for c in cmds
+    ]  # the step's commands moved on
+    assert not reproduce.finished({"results": changed}, "advantage")
     assert not reproduce.finished(None, "advantage")
+    assert reproduce.finished(
+        {"results": [{"command": reproduce._key(c), "rc": 0} for c in cmds]}, "advantage"
+    )
+    assert all("resume=auto" not in c for c in reproduce.commands("advantage", resume=False))
     proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "reproduce.py"), "nope"],
                           capture_output=True, text=True)  # fmt: skip
     assert proc.returncode != 0 and "unknown steps ['nope']" in proc.stderr

@@ -117,26 +117,43 @@ def test_resume_continues_the_run_with_its_own_config(tmp_path):
 
 def test_resume_auto_finishes_a_sweep_interrupted_part_way(tmp_path):
     """A two-seed multirun whose seed 0 finished and whose seed 1 never started, run again
-    with resume=auto (what reproduce.py passes): seed 0's run is resumed and trains nothing
-    more (its episodes.csv unchanged), seed 1's is started and equals a plain run of seed 1;
-    without it the same command is refused; resume=maybe is refused by name."""
+    with resume=auto (what reproduce.py passes): seed 0's run is left as it is (its files
+    unchanged), seed 1's is started and equals a plain run of seed 1; without it the same
+    command is refused; a third time nothing changes; a run made with another config is
+    refused; resume=maybe is refused by name."""
     sweep, ref = tmp_path / "sweep", tmp_path / "ref"
     assert train([*TINY, "seed=0", f"hydra.run.dir={sweep}/seed0"]).returncode == 0
-    before = rows(sweep / "seed0" / "episodes.csv")
+    before = {
+        p: p.read_bytes() for p in (sweep / "seed0").iterdir() if p.is_file() and p.suffix != ".log"
+    }
     multi = ["-m", *TINY, "seed=0,1", f"hydra.sweep.dir={sweep}", "hydra.sweep.subdir=seed${seed}"]
     refused = train(multi)
     assert refused.returncode != 0 and "already holds a run" in refused.stderr
     proc = train([*multi, "resume=auto"])
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert rows(sweep / "seed0" / "episodes.csv") == before
-    inv0 = [json.loads(x) for x in (sweep / "seed0" / "invocations.jsonl").read_text().splitlines()]
-    assert [i["resume"] for i in inv0] == [False, True] and inv0[-1]["from_episode"] == 4
+    assert {p: p.read_bytes() for p in before} == before  # finished: left as it is
     inv1 = [json.loads(x) for x in (sweep / "seed1" / "invocations.jsonl").read_text().splitlines()]
     assert [i["resume"] for i in inv1] == [False]
     assert train([*TINY, "seed=1", f"hydra.run.dir={ref}"]).returncode == 0
     assert without_wall(rows(sweep / "seed1" / "episodes.csv")) == without_wall(
         rows(ref / "episodes.csv")
     )
+    # again: both runs are finished, so nothing runs (no invocation recorded, no checkpoint
+    # rotated) and each job prints its summary.json as its last line
+    files = {p: p.read_bytes() for p in sweep.glob("seed*/*") if p.is_file() and p.suffix != ".log"}
+    again = train([*multi, "resume=auto"])
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert {p: p.read_bytes() for p in files} == files
+    printed = [json.loads(x) for x in again.stdout.splitlines() if x.startswith("{")]
+    assert printed == [
+        json.loads((sweep / f"seed{i}" / "summary.json").read_text()) for i in (0, 1)
+    ]
+    # a run made with another config than the command composes (a key not on its command
+    # line) is not resumed by auto
+    other = tmp_path / "other"
+    assert train([*TINY, "algo.gamma=0.9", f"hydra.run.dir={other}"]).returncode == 0
+    refused = train([*TINY, "resume=auto", f"hydra.run.dir={other}"])
+    assert refused.returncode != 0 and "algo.gamma (0.9 in the run, 0.985 now)" in refused.stderr
     bad = train([*TINY, "resume=maybe", f"hydra.run.dir={tmp_path / 'bad'}"])
     assert bad.returncode != 0 and "resume must be true, false or auto" in bad.stderr
 

@@ -62,8 +62,11 @@ class AlgoConfig:
         noise_antithetic: with ``rollout_batch`` even, the second half of a batch's
             rollouts explores with the first half's noise negated, step for step (mirrored
             sampling: each rollout's noise is still N(0, sigma^2), so every per-episode
-            gradient is unchanged in expectation; a pair's sum cancels the part of the
-            return that is even in the noise).
+            gradient is unchanged in expectation). Meant for the likelihood-ratio signals
+            (``actor_signal=advantage``, ``cpg_nac``'s compatible critic), which multiply
+            each rollout's return by its own noise: the pair's sum cancels the part of the
+            return that is even in the noise, as far as the two rollouts stay alike (they
+            start in the same state: the virtual env's start is deterministic).
         actor_lr: actor step size; optimizer: ``"sgd"`` or ``"adam"``.
         step_after_walk: once the walk test first passes, the actor's step (Adam's or
             SGD's learning rate, or ``cpg_nac``'s natural step) is multiplied by this (1:
@@ -186,6 +189,10 @@ class AlgoConfig:
         if self.noise_antithetic and (self.rollout_batch < 2 or self.rollout_batch % 2):
             raise ValueError(f"algo.noise_antithetic=true pairs rollouts of one batch: set "
                              f"algo.rollout_batch to an even number (got {self.rollout_batch})")  # fmt: skip
+        if self.noise_antithetic and self.critic_warmup % self.rollout_batch:
+            raise ValueError(f"algo.noise_antithetic=true: algo.critic_warmup ({self.critic_warmup}) "
+                             f"must be a multiple of algo.rollout_batch ({self.rollout_batch}), or "
+                             "the actor's updates would split a mirrored pair")  # fmt: skip
         if self.episodes_per_update % self.rollout_batch:
             raise ValueError(
                 f"algo.rollout_batch ({self.rollout_batch}) must divide "

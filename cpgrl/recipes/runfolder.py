@@ -29,6 +29,16 @@ RUN_FILES = ("config.yaml", "episodes.csv", "checkpoint.pt", "checkpoint.prev.pt
              "summary.json", "logs")  # fmt: skip
 
 
+class RunDone(Exception):
+    """``resume=auto`` found the run finished (its ``summary.json``) with the config this
+    command composes: nothing to do. ``summary`` is the file's content, for the recipe to
+    print as its last stdout line."""
+
+    def __init__(self, summary: dict):
+        super().__init__("the run is finished")
+        self.summary = summary
+
+
 class RunError(Exception):
     """A problem with the run folder or the command line, reported as one line."""
 
@@ -128,7 +138,8 @@ def claim(out: Path) -> None:
 def _refuse_if_run(out: Path, resumable: bool) -> None:
     found = existing_run_files(out)
     if found:
-        how = (f"continue it with 'resume=true hydra.run.dir={out}', or give" if resumable
+        how = (f"continue it with 'resume=true hydra.run.dir={out}' (a sweep: its own "
+               "command with resume=auto), or give" if resumable
                else "this recipe has no resume: give")  # fmt: skip
         raise RunError(f"{out} already holds a run ({', '.join(found)}): {how} a new "
                        "hydra.run.dir (or delete the folder) to start afresh")  # fmt: skip
@@ -360,23 +371,69 @@ def log_gait_video(logger, cfg, path: Path, step: int) -> None:
         )
 
 
+def _differences(old, new, prefix: str = "") -> list[str]:
+    """Dotted keys where ``new`` differs from ``old`` (keys only ``new`` has, a newer
+    cpgrl's, do not count: see :func:`_same`)."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        return [d for k, v in old.items()
+                for d in (_differences(v, new[k], f"{prefix}{k}.") if k in new else [f"{prefix}{k}"])]  # fmt: skip
+    return [] if old == new else [prefix.rstrip(".")]
+
+
+def _refuse_another_config(out: Path, current: DictConfig, run_dcfg: DictConfig,
+                           resumable: tuple[str, ...]) -> None:  # fmt: skip
+    """``resume=auto`` resumes only the run this very command would start: the whole
+    composed config (not only the command line's overrides, as ``resume=true`` checks)
+    must equal the run's, but for ``resumable`` keys."""
+    drop = {"resume", *resumable}
+    diffs = [k for k in _differences(_plain(run_dcfg), _plain(current)) if k not in drop]
+    if diffs:
+        shown = "; ".join(f"{k} ({_plain(OmegaConf.select(run_dcfg, k))!r} in the run, "
+                          f"{_plain(OmegaConf.select(current, k, default=None))!r} now)" for k in diffs[:8])  # fmt: skip
+        raise RunError(f"resume=auto: the run in {out} was made with another config than this "
+                       f"command composes ({shown}); continue it with resume=true (its own "
+                       "config), or move it away to start afresh")  # fmt: skip
+
+
+def _read_json(path: Path) -> dict | None:
+    """The JSON object in ``path``, or None where it is missing or unreadable (a run
+    killed while writing its summary resumes and writes it again)."""
+    try:
+        value = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return value if isinstance(value, dict) else None
+
+
 def start_run(out: Path, dcfg: DictConfig, schema: type, method: str,
               resumable: tuple[str, ...]) -> tuple:  # fmt: skip
     """``(config, its DictConfig, checkpoint or None, changed keys)`` of a fresh start
     (the folder must hold no run) or a resume (the folder's config, the command line
     allowed to change only ``resumable`` keys, the latest readable checkpoint of
-    ``method``: None for a run killed before its first one)."""
+    ``method``: None for a run killed before its first one).
+
+    ``resume=auto``: a fresh start where the folder holds no run; otherwise a resume of a
+    run made with this command's whole config (else :class:`RunError`), and
+    :class:`RunDone` where that run is finished (``summary.json``) and no resumable key
+    changes: the recipe prints its summary and does nothing more (no re-evaluation, no
+    checkpoint rotated)."""
     from cpgrl import checkpoint
 
     if not (isinstance(dcfg.resume, bool) or dcfg.resume == "auto"):
         raise RunError(f"resume must be true, false or auto (got {dcfg.resume!r})")
-    if dcfg.resume == "auto":  # decided here, once: the caller reads dcfg.resume after
+    auto = dcfg.resume == "auto"
+    if auto:  # decided here, once: the caller reads dcfg.resume after
         with open_dict(dcfg):
             dcfg.resume = bool(existing_run_files(out))
     if not dcfg.resume:
         check_fresh(out)
         return run_config(dcfg), dcfg, None, {}
     run_dcfg, changed = resumed_config(out, dcfg, resumable)
+    if auto:
+        _refuse_another_config(out, dcfg, run_dcfg, resumable)
+        summary = _read_json(out / "summary.json") if not changed else None
+        if summary is not None:
+            raise RunDone(summary)
     cfg = run_config(run_dcfg, schema)
     claim(out)
     try:

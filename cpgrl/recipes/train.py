@@ -44,7 +44,9 @@ from cpgrl.evaluate import evaluate_controller  # noqa: E402
 from cpgrl.evaluate import summary as eval_summary  # noqa: E402
 from cpgrl.recipes.runfolder import (  # noqa: E402
     Progress,
+    RunDone,
     RunError,
+    dumps,
     fault_point,
     finish,
     log_gait_video,
@@ -100,7 +102,11 @@ def run(dcfg: DictConfig) -> None:
     t_start = time.perf_counter()
     out = run_folder()
     ckpt = out / "checkpoint.pt"
-    cfg, run_dcfg, saved, changed = start_run(out, dcfg, TrainRunConfig, METHOD, RESUMABLE)
+    try:
+        cfg, run_dcfg, saved, changed = start_run(out, dcfg, TrainRunConfig, METHOD, RESUMABLE)
+    except RunDone as done:  # resume=auto on a finished run: its summary, nothing more
+        print(dumps(done.summary), flush=True)
+        return
     set_threads(cfg.torch_threads)
 
     # --- build env, actor, critic, optimiser (and restore the checkpoint's state)

@@ -33,7 +33,9 @@ from cpgrl.config import PPORunConfig, WalkRunConfig  # noqa: E402
 from cpgrl.evaluate import summary as eval_summary  # noqa: E402
 from cpgrl.recipes.runfolder import (  # noqa: E402
     Progress,
+    RunDone,
     RunError,
+    dumps,
     fault_point,
     finish,
     make_logger,
@@ -73,7 +75,11 @@ def main(dcfg: DictConfig) -> None:
 
 def run(dcfg: DictConfig) -> None:
     out = run_folder()
-    cfg, run_dcfg, saved, changed = start_run(out, dcfg, PPORunConfig, METHOD, RESUMABLE)
+    try:
+        cfg, run_dcfg, saved, changed = start_run(out, dcfg, PPORunConfig, METHOD, RESUMABLE)
+    except RunDone as done:  # resume=auto on a finished run: its summary, nothing more
+        print(dumps(done.summary), flush=True)
+        return
     set_threads(cfg.torch_threads)
 
     # --- build env, policy, value, optimiser (and restore the checkpoint's state)
