@@ -143,21 +143,23 @@ def finished(entry: dict | None, step: str) -> bool:
 
 def run_step(step: str, dry: bool, before: dict | None = None, force: bool = False) -> dict:
     """Run the step's commands in order (stopping at a failure); a command ``before``
-    records as succeeded is not run again (unless ``force``), its record kept."""
-    (ROOT / OUT).mkdir(exist_ok=True)
+    records as succeeded is not run again (unless ``force``), its record kept, as long as
+    no command before it had to run (what follows a re-run command is run again too)."""
     kept = {} if force else {tuple(_key(r["command"])): r for r in (before or {}).get("results", [])
                              if r["rc"] == 0}  # fmt: skip
-    results = []
+    results, ran = [], False
     for cmd in commands(step, resume=not force):
         shown = " ".join(shlex.quote(c) for c in cmd[1:])
-        if tuple(_key(cmd[1:])) in kept:
+        if tuple(_key(cmd[1:])) in kept and not ran:
             print(f"{shown}  (done already)", flush=True)
             results.append(kept[tuple(_key(cmd[1:]))])
             continue
         print(shown, flush=True)
+        ran = True
         if dry:
             continue
         t0 = time.perf_counter()
+        (ROOT / OUT).mkdir(exist_ok=True)
         with open(ROOT / OUT / f"{step}.log", "a") as log:
             proc = subprocess.run(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=log, text=True)
         lines = proc.stdout.strip().splitlines()

@@ -125,6 +125,12 @@ def test_reproduce_lists_runnable_commands():
         {"results": [{"command": reproduce._key(c), "rc": 0} for c in cmds]}, "advantage"
     )
     assert all("resume=auto" not in c for c in reproduce.commands("advantage", resume=False))
+    # a cut step keeps the records of the commands that succeeded, up to the first that must
+    # run; what follows a command that runs again runs again (dry: nothing runs, nothing kept)
+    assert reproduce.run_step("advantage", True, ok)["results"] == ok["results"]
+    later_only = {"results": ok["results"][1:]}
+    assert reproduce.run_step("advantage", True, later_only)["results"] == []
+    assert reproduce.run_step("advantage", True, ok, force=True)["results"] == []
     proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "reproduce.py"), "nope"],
                           capture_output=True, text=True)  # fmt: skip
     assert proc.returncode != 0 and "unknown steps ['nope']" in proc.stderr
