@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -89,19 +92,29 @@ def test_a_ppo_run_is_counted_from_its_batch_rows(tmp_path):
 
 def test_reproduce_lists_runnable_commands():
     """Every step's commands name a script that exists, and its Hydra overrides compose
-    (the recipes' --cfg job); an unknown step is refused."""
+    (Hydra's compose API with the recipe's config, as its @hydra.main does); an unknown
+    step is refused."""
     sys.path.insert(0, str(ROOT / "experiments"))
-    import reproduce
+    from hydra import compose, initialize_config_module
 
-    for step in reproduce.STEPS:
-        for cmd in reproduce.commands(step):
-            script = ROOT / cmd[1]
-            assert script.is_file(), cmd
-            if cmd[1].startswith("experiments/") and "-m" in cmd and "summarize" not in cmd[1]:
-                args = [a for a in cmd[2:] if a != "-m"]
-                proc = subprocess.run([sys.executable, str(script), *args, "--cfg", "job"],
-                                      capture_output=True, text=True, cwd=ROOT)  # fmt: skip
-                assert proc.returncode == 0, (cmd, proc.stderr[-1500:])
+    import reproduce
+    from cpgrl.config import register_configs
+
+    register_configs()
+    with initialize_config_module(version_base="1.3", config_module="cpgrl.conf"):
+        for step in reproduce.STEPS:
+            for cmd in reproduce.commands(step):
+                script = ROOT / cmd[1]
+                assert script.is_file(), cmd
+                if cmd[1].startswith("experiments/") and "-m" in cmd and "summarize" not in cmd[1]:
+                    # composed as the recipe's @hydra.main would (its config name), in process
+                    src = (ROOT / "cpgrl" / "recipes" / script.name).read_text()
+                    name = re.search(r'config_name="(\w+)"', src).group(1)
+                    compose(
+                        name, overrides=[a for a in cmd[2:] if a != "-m"], return_hydra_config=True
+                    )
+        with pytest.raises(Exception, match="bogus"):  # the check can fail
+            compose("train", overrides=["algo.bogus=1"], return_hydra_config=True)
     # resume=auto goes to every recipe that resumes (those that call runfolder.start_run)
     recipe = {c[1]: ROOT / "cpgrl" / "recipes" / Path(c[1]).name
               for step in reproduce.STEPS for c in reproduce.commands(step)}  # fmt: skip
