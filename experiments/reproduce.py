@@ -129,24 +129,23 @@ def _key(command: list[str]) -> list[str]:
     return [a for a in command if a != "resume=auto"]
 
 
-def succeeded(entry: dict | None) -> list[list[str]]:
-    """The commands (without ``resume=auto``) ``summary.json``'s entry records with rc 0."""
-    return [_key(r["command"]) for r in (entry or {}).get("results", []) if r["rc"] == 0]
+def succeeded(entry: dict | None) -> dict[tuple[str, ...], dict]:
+    """``summary.json``'s records of ``entry`` with rc 0, by command (without ``resume=auto``)."""
+    return {tuple(_key(r["command"])): r for r in (entry or {}).get("results", []) if r["rc"] == 0}
 
 
 def finished(entry: dict | None, step: str) -> bool:
     """Every command the step lists now is recorded in ``entry`` as succeeded (a step
     whose commands changed since is not finished)."""
     done = succeeded(entry)
-    return all(_key(c[1:]) in done for c in commands(step))
+    return all(tuple(_key(c[1:])) in done for c in commands(step))
 
 
 def run_step(step: str, dry: bool, before: dict | None = None, force: bool = False) -> dict:
     """Run the step's commands in order (stopping at a failure); a command ``before``
     records as succeeded is not run again (unless ``force``), its record kept, as long as
     no command before it had to run (what follows a re-run command is run again too)."""
-    kept = {} if force else {tuple(_key(r["command"])): r for r in (before or {}).get("results", [])
-                             if r["rc"] == 0}  # fmt: skip
+    kept = {} if force else succeeded(before)
     results, ran = [], False
     for cmd in commands(step, resume=not force):
         shown = " ".join(shlex.quote(c) for c in cmd[1:])

@@ -164,9 +164,7 @@ def _same(old, new) -> bool:
     """Equal, but for keys a newer cpgrl added to a config group: absent from the saved
     run's config, the run continues with their defaults, so a group override (``algo=...``)
     that brings them in differs from nothing the run was started with."""
-    if isinstance(old, dict) and isinstance(new, dict):
-        return all(k in new and _same(v, new[k]) for k, v in old.items())
-    return old == new
+    return not _differences(old, new)
 
 
 def resumed_config(out: Path, current: DictConfig, resumable: tuple[str, ...],
@@ -372,8 +370,8 @@ def log_gait_video(logger, cfg, path: Path, step: int) -> None:
 
 
 def _differences(old, new, prefix: str = "") -> list[str]:
-    """Dotted keys where ``new`` differs from ``old`` (keys only ``new`` has, a newer
-    cpgrl's, do not count: see :func:`_same`)."""
+    """Dotted keys where ``new`` differs from ``old``; keys only ``new`` has (a newer
+    cpgrl's, see :func:`_same`) do not count."""
     if isinstance(old, dict) and isinstance(new, dict):
         return [d for k, v in old.items()
                 for d in (_differences(v, new[k], f"{prefix}{k}.") if k in new else [f"{prefix}{k}"])]  # fmt: skip
