@@ -11,9 +11,12 @@ import sys
 import zipfile
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.slow  # 40+ s: .ci/run measured 939 s of its 900 on 2026-12-19
 def test_the_wheel_in_a_fresh_venv_trains_from_an_empty_folder_by_its_console_script(tmp_path):
     wheels, src = tmp_path / "wheels", tmp_path / "src"
     # a copy of the tracked sources: the build writes build/ and *.egg-info/ beside them

@@ -115,6 +115,7 @@ def test_resume_continues_the_run_with_its_own_config(tmp_path):
     assert (run / "logs" / "scalars" / "return.csv").read_text().count("\n") == 5
 
 
+@pytest.mark.slow  # about 40-70 s: CI (900 s) measured 869 s on 2026-12-19 with it
 def test_resume_auto_finishes_a_sweep_interrupted_part_way(tmp_path):
     """A two-seed multirun whose seed 0 finished and whose seed 1 never started, run again
     with resume=auto (what reproduce.py passes): seed 0's run is left as it is (its files
@@ -231,20 +232,56 @@ def test_a_corrupt_checkpoint_falls_back_to_the_previous_one(tmp_path):
     assert "Traceback" not in proc.stderr
 
 
-@pytest.mark.parametrize("override,key", [
+BAD = [
     ("algo.checkpoint_every=0", "algo.checkpoint_every"), ("algo.eval_every=0", "algo.eval_every"),
     ("algo.episodes=0", "algo.episodes"), ("algo.nstep=0", "algo.nstep"),
     ("env.perturbations=[{kind:push,duration_s:0}]", "env.perturbations[].duration_s"),
     ("env.init_noise=-0.1", "env.init_noise"),
     ("+algo.bogus=3", "algo.bogus"), ("video.format=avi", "video.format"),
     ("cpg.tau_distal=1e-5", "cpg.tau_distal"),
-])  # fmt: skip
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "override,key", [b for b in BAD if b[1] in ("env.perturbations[].duration_s", "algo.bogus")]
+)
 def test_bad_values_are_refused_before_any_work(tmp_path, override, key):
+    """From the command line: the last line of stderr names the key, nothing is written
+    (a value checked deep in the config, and an unknown key)."""
     proc = train([*TINY, override, f"hydra.run.dir={tmp_path}"])
     assert proc.returncode != 0 and key in proc.stderr.strip().splitlines()[-1]
     assert not any((tmp_path / n).exists() for n in ("config.yaml", "episodes.csv", "logs"))
 
 
+def test_every_bad_value_is_refused_by_the_runs_first_step(tmp_path):
+    """Each bad value of BAD, composed as train.py's @hydra.main composes it (Hydra's
+    compose API, in process: no interpreter start per case), is refused with an error
+    naming its key by Hydra's composition or by runfolder.start_run, the first thing
+    train.py's run() does, before it writes anything of the run (its folder holds only
+    the start's lock); the good config starts."""
+    from hydra import compose, initialize_config_module
+
+    from cpgrl.config import TrainRunConfig, register_configs
+    from cpgrl.recipes import train as recipe
+    from cpgrl.recipes.runfolder import RunError, start_run
+
+    register_configs()
+    with initialize_config_module(version_base="1.3", config_module="cpgrl.conf"):
+        for override, key in BAD:
+            out = tmp_path / key
+            out.mkdir()
+            with pytest.raises(Exception) as err:
+                dcfg = compose("train", overrides=[*TINY, override])
+                start_run(out, dcfg, TrainRunConfig, recipe.METHOD, recipe.RESUMABLE)
+            assert err.type is RunError or "Could not override" in str(err.value), override
+            assert key in str(err.value).replace("[0]", "[]"), (override, str(err.value))
+            assert not any((out / n).exists() for n in ("config.yaml", "episodes.csv", "logs"))
+        ok = compose("train", overrides=TINY)
+        cfg = start_run(tmp_path / "ok", ok, TrainRunConfig, recipe.METHOD, recipe.RESUMABLE)[0]
+    assert cfg.algo.episodes == 4  # the oracle: the good config does start
+
+
+@pytest.mark.slow  # about 40-70 s: CI (900 s) measured 869 s on 2026-12-19 with it
 def test_from_taga_gains_the_first_walk_test_passes(tmp_path):
     """Taga's gains walk: the first walk test passes and first_walk/ is drawn."""
     args = ["actor.preset=taga", "algo.episodes=2", "algo.eval_every=1", "env.episode_s=0.5",
