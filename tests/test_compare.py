@@ -109,16 +109,23 @@ def test_success_fraction_counts_the_seeds_that_have_walked():
 
 
 def test_the_advantage_actor_is_its_own_row(tmp_path):
-    """Two train.py folders of one method, one with algo.actor_signal=advantage in its
-    config.yaml: the variant is named as such, not merged with the dQ/du learner."""
+    """Three train.py folders of one method, one with algo.actor_signal=advantage in its
+    config.yaml, one also with algo.exploration=gains: each variant is named as such,
+    not merged with the dQ/du learner or with each other."""
     episodic_run(tmp_path / "dq" / "s0", "cpg_actor_critic", walk_at=3)
     episodic_run(tmp_path / "adv" / "s0", "cpg_actor_critic", walk_at=1)
+    episodic_run(tmp_path / "gains" / "s0", "cpg_actor_critic", walk_at=0)
     (tmp_path / "adv" / "s0" / "config.yaml").write_text(
         "algo:\n  name: cpg_actor_critic\n  actor_signal: advantage\n"
     )
+    (tmp_path / "gains" / "s0" / "config.yaml").write_text(
+        "algo:\n  name: cpg_actor_critic\n  actor_signal: advantage\n  exploration: gains\n"
+    )
     proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "compare.py"), str(tmp_path / "dq"),
-                           str(tmp_path / "adv"), "--out", str(tmp_path / "cmp")],
+                           str(tmp_path / "adv"), str(tmp_path / "gains"), "--out", str(tmp_path / "cmp")],
                           capture_output=True, text=True, check=True)  # fmt: skip
     rows = {r["method"]: r for r in json.loads(proc.stdout.strip().splitlines()[-1])}
-    assert set(rows) == {"cpg_actor_critic", "cpg_actor_critic (advantage actor)"}
+    gains = "cpg_actor_critic (advantage actor) (exploring in the gains)"
+    assert set(rows) == {"cpg_actor_critic", "cpg_actor_critic (advantage actor)", gains}
     assert rows["cpg_actor_critic (advantage actor)"]["episodes_to_walk_median"] == 2
+    assert rows[gains]["episodes_to_walk_median"] == 1

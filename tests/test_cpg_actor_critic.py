@@ -21,9 +21,10 @@ from cpgrl.algos.cpg_actor_critic import (
     train,
 )
 from cpgrl.algos.critics import CriticConfig, NGnetCritic
+from cpgrl.cpg import matsuoka
 from cpgrl.cpg.feedback import ActorConfig, FeedbackActor
 from cpgrl.cpg.network import CPGConfig
-from cpgrl.envs.virtual import VirtualEnvConfig
+from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
 from cpgrl.ngnet import NGnetConfig
 
 REDUCED = ["hip_z", "hip_vel", "theta", "dtheta", "contact", "action_flexor"]
@@ -101,6 +102,7 @@ def strip(history):
         ("cpg_nac", {}),
         ("cpg_nac", {"nac_critic": "compatible", "nac_window": 9}),
         ("cpg_actor_critic", {"actor_signal": "advantage", "step_after_walk": 0.3}),
+        ("cpg_actor_critic", {"actor_signal": "advantage", "exploration": "gains"}),
     ],
 )
 def test_resume_reproduces_the_uninterrupted_run(name, kw):
@@ -455,24 +457,26 @@ def test_a_run_that_stopped_learns_nothing_more_when_resumed():
 
 
 def test_the_step_shrinks_once_the_first_walk_test_passes():
-    """algo.step_after_walk: from Taga's gains the walk test passes after episode 1; from
-    then on the optimiser's lr is 0.01 x 0.25, and the scale is in the saved state (a
-    resumed run keeps the smaller step)."""
+    """algo.step_after_walk and algo.noise_after_walk: from Taga's gains the walk test
+    passes after episode 1; from then on the optimiser's lr is 0.01 x 0.25 and the noise's
+    sigma 0.05 x 0.5, both in the saved state (a resumed run keeps them)."""
     from cpgrl.evaluate import EvalConfig
     from cpgrl.gait import WalkCriterion
 
     algo = AlgoConfig(episodes=3, eval_every=2, eval_min_gap=10**6, result_every=1000,
                       noise_sigma=0.05, actor_lr=0.01, step_after_walk=0.25,
-                      stop_when_settled=False)  # fmt: skip
+                      noise_after_walk=0.5, noise_min=0.0, stop_when_settled=False)  # fmt: skip
     env = VirtualEnvConfig(episode_s=0.5, backend="native")
     state = build(env, CPGConfig(), ActorConfig(preset="taga"), CriticConfig(), algo, seed=0)
     crit = WalkCriterion(duration_s=4.0, window_s=2.0, min_touchdowns=1)
     out = train(state, algo, crit, EvalConfig(push_impulses_ns=[20.0], long_s=4.0))
     assert out["episodes_to_walk"] == 1
     assert state.optimizer.param_groups[0]["lr"] == pytest.approx(0.0025)
+    assert state.noise.sigma == pytest.approx(0.025)  # algo.noise_after_walk, once
     fresh = build(env, CPGConfig(), ActorConfig(preset="taga"), CriticConfig(), algo, seed=0)
     fresh.load_state_dict(state.state_dict())
     assert fresh.step_scale == 0.25
+    assert fresh.noise.sigma == pytest.approx(0.025)
     assert fresh.optimizer.param_groups[0]["lr"] == pytest.approx(0.0025)
 
 
@@ -492,3 +496,71 @@ def test_the_advantage_actor_trains_and_its_bad_combinations_are_refused():
     with pytest.raises(ValueError, match="w_act_entries=couplings"):
         build(VirtualEnvConfig(), CPGConfig(), ActorConfig(learn_w_act=True, w_act_entries="couplings"),
               CriticConfig(), AlgoConfig(name="cpg_nac"), seed=0)  # fmt: skip
+
+
+def test_gain_exploration_runs_each_rollout_with_its_own_perturbed_gains():
+    """algo.exploration=gains: rollout j of a batch acts, step for step, exactly as the
+    noise-free actor with the gains a + delta_j (batched-equals-looped: each perturbed
+    rollout re-run alone with those gains); delta_j is held for the episode, drawn as
+    sigma * randn(B, 8) from the noise's generator, mirrored across the batch's halves
+    with noise_antithetic; the critic's exploration input u - pi(S) is J_t delta_j."""
+    from cpgrl.algos.cpg_actor_critic import GainNoise
+    from cpgrl.cpg.feedback import make_actor_module
+
+    algo = AlgoConfig(actor_signal="advantage", exploration="gains", noise_sigma=0.3,
+                      noise_antithetic=True, rollout_batch=4, episodes_per_update=4)  # fmt: skip
+    env_cfg = VirtualEnvConfig(backend="native", episode_s=0.3)
+    state = build(env_cfg, CPGConfig(), ActorConfig(preset="taga"), CriticConfig(), algo, seed=3)
+    assert isinstance(state.noise, GainNoise)
+    ref = torch.Generator()
+    ref.set_state(state.noise.generator.get_state())
+    half = 0.3 * torch.randn(2, 8, generator=ref)
+    state.noise.restart()
+    td = state.env.fast_rollout(exploration_policy(state.actor, state.noise), 10, until="all")
+    delta = td["gain_noise"]  # (4, T, 8)
+    torch.testing.assert_close(delta[:, 0], torch.cat([half, -half]))
+    assert torch.equal(delta, delta[:, :1].expand_as(delta))  # held for the whole episode
+    for j in range(4):
+        alone = FeedbackActor(ActorConfig(gains=(state.actor.gains + delta[j, 0]).tolist()))
+        env = VirtualBipedEnv(env_cfg, CPGConfig(), seed=0)
+        solo = env.fast_rollout(make_actor_module(alone), 10)
+        torch.testing.assert_close(td["action"][j], solo["action"], rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(
+            td["next", "theta"][j], solo["next", "theta"], rtol=1e-5, atol=1e-5
+        )
+        basis = torch.as_tensor(matsuoka.FEEDBACK_BASIS, dtype=torch.float32)
+        j_delta = matsuoka.structured_feedback(td["sensors"][j], delta[j, 0], basis)
+        torch.testing.assert_close(
+            td["action"][j] - td["action_mean"][j], j_delta, rtol=1e-4, atol=1e-5
+        )
+    # a single step after the batch (the bootstrap's) gets a fresh draw, not the held one
+    g = torch.Generator()
+    g.set_state(state.noise.generator.get_state())
+    torch.testing.assert_close(state.noise.draw(()), 0.3 * torch.randn(8, generator=g))
+
+
+def test_the_gain_exploration_score_is_delta_over_sigma_squared():
+    """With a trajectory's "gain_noise" delta, CPGAdvantageLoss's gradient in the gains is
+    -(1/T) sum_t A_t delta / sigma^2 (the score of N(a, sigma^2 I) at a + delta); the
+    combinations whose score would be wrong are refused up front."""
+    from cpgrl.algos.cpg_actor_critic import CPGAdvantageLoss, GainNoise
+
+    actor = FeedbackActor(ActorConfig(preset="random_small", seed=2))
+    td = fake_batch(t=9, seed=8)
+    td["action_mean"] = td["action"]
+    delta = 0.4 * torch.randn(8, generator=torch.Generator().manual_seed(1))
+    td["gain_noise"] = delta.expand(9, 8)
+    adv = torch.linspace(-1.0, 2.0, 9)
+    td["advantage"], td["value"] = adv, torch.zeros(9)
+    loss = CPGAdvantageLoss(actor, GainNoise(0.4, seed=0))(td)["loss_actor"]
+    (grad,) = torch.autograd.grad(loss, actor.gains)
+    torch.testing.assert_close(grad, -adv.mean() * delta / 0.4**2, rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="algo.noise_corr"):
+        AlgoConfig(exploration="gains", noise_corr=0.5)
+    with pytest.raises(ValueError, match="cpg_nac"):
+        AlgoConfig(name="cpg_nac", exploration="gains")
+    with pytest.raises(ValueError, match="algo.exploration"):
+        AlgoConfig(exploration="weights")
+    with pytest.raises(ValueError, match="W_act"):
+        build(VirtualEnvConfig(), CPGConfig(), ActorConfig(learn_w_act=True), CriticConfig(),
+              AlgoConfig(actor_signal="advantage", exploration="gains"), seed=0)  # fmt: skip

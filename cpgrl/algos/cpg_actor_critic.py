@@ -56,6 +56,15 @@ class AlgoConfig:
         nstep: the critic's target: 1 is the paper's Sarsa, n > 1 the n-step return.
         noise_sigma: exploration: standard deviation of the Gaussian noise on each of the
             six flexor inputs (the extensor gets the negative, as in the feedback).
+            With ``exploration="gains"`` it is the standard deviation of the noise on
+            each of the eight gains instead (gain units).
+        exploration: where the exploration noise goes: ``"action"`` (the paper's: fresh
+            noise on u at every RL step, :class:`FlexorNoise`) or ``"gains"`` (parameter
+            space: each rollout runs the gains ``a + delta``, ``delta ~ N(0, sigma^2 I_8)``
+            drawn once per episode, :class:`GainNoise`; the executed u then differs from
+            pi(S) by ``J_t delta``, state-dependent and held for the episode, as CMA-ES's
+            candidates are; with ``actor_signal=advantage`` the score is
+            ``delta / sigma^2``).
         noise_decay, noise_min: per-episode decay of sigma, and its floor.
         noise_corr: the exploration's correlation from one RL step to the next (0: white,
             the paper's; rho: an AR(1) process with the same sigma, see ``FlexorNoise``).
@@ -72,6 +81,9 @@ class AlgoConfig:
             SGD's learning rate, or ``cpg_nac``'s natural step) is multiplied by this (1:
             unchanged). A large step finds a walk sooner but keeps moving the gains after
             it; a smaller one after the first walk lets the late phase settle.
+        noise_after_walk: once the walk test first passes, the exploration's sigma is
+            multiplied by this (1: unchanged; ``noise_min`` still floors it): exploration
+            as wide as the search needed keeps moving a walking controller.
         w_act_lr_scale: a learned ``W_act``'s step size is ``actor_lr`` times this (1: the
             same as the gains'; the natural step ignores it).
         grad_normalize: ``"mean"`` (divide the summed gradient by the trajectory length)
@@ -129,9 +141,11 @@ class AlgoConfig:
     noise_min: float = 0.1
     noise_corr: float = 0.0
     noise_antithetic: bool = False
+    exploration: str = "action"
     actor_lr: float = 0.03
     w_act_lr_scale: float = 1.0
     step_after_walk: float = 1.0
+    noise_after_walk: float = 1.0
     optimizer: str = "adam"
     grad_normalize: str = "mean"
     grad_at: str = "executed"
@@ -167,10 +181,19 @@ class AlgoConfig:
         check_float("algo.actor_lr", self.actor_lr, 0.0, lo_open=True)
         check_float("algo.w_act_lr_scale", self.w_act_lr_scale, 0.0, lo_open=True)
         check_float("algo.step_after_walk", self.step_after_walk, 0.0, lo_open=True)
+        check_float("algo.noise_after_walk", self.noise_after_walk, 0.0, lo_open=True)
         check_choice("algo.optimizer", self.optimizer, ("sgd", "adam"))
         check_choice("algo.grad_normalize", self.grad_normalize, ("mean", "sum"))
         check_choice("algo.grad_at", self.grad_at, ("executed", "policy"))
         check_choice("algo.actor_signal", self.actor_signal, ("dq_du", "advantage"))
+        check_choice("algo.exploration", self.exploration, ("action", "gains"))
+        if self.exploration == "gains" and self.noise_corr > 0:
+            raise ValueError("algo.exploration=gains holds its noise for the whole episode: "
+                             "algo.noise_corr applies to the action noise only; set "
+                             "algo.noise_corr=0")  # fmt: skip
+        if self.exploration == "gains" and self.name == "cpg_nac":
+            raise ValueError("algo=cpg_nac's Fisher information is that of the noise on u: "
+                             "use algo.exploration=action with it")  # fmt: skip
         if self.actor_signal == "advantage" and self.noise_corr > 0:
             raise ValueError("algo.actor_signal=advantage scores white exploration noise: with "
                              "algo.noise_corr > 0 its J^T eps / sigma^2 is not the score of "
@@ -246,27 +269,69 @@ class FlexorNoise(nn.Module):
         return action + (eps[..., :, None] * self.sign).reshape(action.shape).to(action.dtype)
 
 
-class _NoisyActor(nn.Module):
-    """pi(S) and pi(S) plus the exploration noise, in one call."""
+class GainNoise(nn.Module):
+    """Parameter-space exploration: ``delta ~ N(0, sigma^2 I_8)`` on the eight gains, one
+    draw per rollout, held from :meth:`restart` (each episode's start) to the next.
 
-    def __init__(self, actor: FeedbackActor, noise: FlexorNoise):
+    :meth:`draw` returns the held ``delta`` for the batch shape it was drawn with (the
+    first call after :meth:`restart`: the rollout's first step); a call with another batch
+    shape (a single step's, such as the bootstrap's after a batch of rollouts) gets a fresh
+    draw that is not held. With ``antithetic=True`` and an even batch ``2m``, rollouts
+    ``m..2m-1`` run ``-delta`` of rollouts ``0..m-1``. Owns its generator."""
+
+    def __init__(self, sigma: float, seed: int, antithetic: bool = False):
+        super().__init__()
+        self.sigma = float(sigma)
+        self.antithetic = bool(antithetic)
+        self.generator = torch.Generator().manual_seed(int(seed))
+        self._delta = None
+
+    def restart(self) -> None:
+        self._delta = None
+
+    def draw(self, batch_shape) -> torch.Tensor:
+        batch_shape = tuple(batch_shape)
+        if self._delta is not None and tuple(self._delta.shape[:-1]) == batch_shape:
+            return self._delta
+        if self.antithetic and batch_shape and batch_shape[0] % 2 == 0:
+            half = torch.randn(batch_shape[0] // 2, *batch_shape[1:], 8, generator=self.generator)
+            xi = torch.cat([half, -half])
+        else:
+            xi = torch.randn(*batch_shape, 8, generator=self.generator)
+        delta = xi * self.sigma
+        if self._delta is None:
+            self._delta = delta
+        return delta
+
+
+class _NoisyActor(nn.Module):
+    """pi(S) and pi(S) plus the exploration noise, in one call (with :class:`GainNoise`,
+    also the rollout's gain noise ``delta``)."""
+
+    def __init__(self, actor: FeedbackActor, noise: FlexorNoise | GainNoise):
         super().__init__()
         self.actor = actor
         self.noise = noise
 
     def forward(self, sensors: torch.Tensor, y: torch.Tensor):
         mean = self.actor(sensors, y)
+        if isinstance(self.noise, GainNoise):
+            delta = self.noise.draw(sensors.shape[:-1])
+            return mean, self.actor.with_gains(sensors, y, self.actor.gains + delta), delta
         return mean, self.noise(mean)
 
 
-def exploration_policy(actor: FeedbackActor, noise: FlexorNoise) -> TensorDictModule:
+def exploration_policy(actor: FeedbackActor, noise: FlexorNoise | GainNoise) -> TensorDictModule:
     """``("sensors", ("cpg", "y")) -> ("action_mean", "action")``: the actor's pi(S) and
-    pi(S) plus the noise. One ``TensorDictModule`` (a ``TensorDictSequential`` of the two
-    cost twice the tensordict overhead per step, ``docs/speed.md``)."""
+    pi(S) plus the noise (with :class:`GainNoise`, also ``"gain_noise"``: the rollout's
+    ``delta``, the same at every step). One ``TensorDictModule`` (a
+    ``TensorDictSequential`` of the two cost twice the tensordict overhead per step,
+    ``docs/speed.md``)."""
+    gains = isinstance(noise, GainNoise)
     return TensorDictModule(
         _NoisyActor(actor, noise),
         in_keys=["sensors", ("cpg", "y")],
-        out_keys=["action_mean", "action"],
+        out_keys=["action_mean", "action", *(["gain_noise"] if gains else [])],
     )
 
 
@@ -328,9 +393,13 @@ class CPGAdvantageLoss(LossModule):
 
     def forward(self, td: TensorDictBase) -> TensorDict:
         adv = td["advantage"].detach().to(torch.float32)
-        eps = (td["action"] - td["action_mean"])[..., 0::2].detach()
-        mu = self.actor(td["sensors"], td["cpg", "y"])[..., 0::2]
-        surrogate = adv * (mu * eps).sum(-1) / max(self.noise.sigma, 1e-12) ** 2
+        if "gain_noise" in td.keys():  # parameter space: the score of delta, d/da (a . delta)
+            delta = td["gain_noise"].detach()
+            surrogate = adv * (self.actor.gains * delta).sum(-1) / max(self.noise.sigma, 1e-12) ** 2
+        else:
+            eps = (td["action"] - td["action_mean"])[..., 0::2].detach()
+            mu = self.actor(td["sensors"], td["cpg", "y"])[..., 0::2]
+            surrogate = adv * (mu * eps).sum(-1) / max(self.noise.sigma, 1e-12) ** 2
         total = surrogate.mean() if self.normalize == "mean" else surrogate.sum()
         return TensorDict({"loss_actor": -total, "q_mean": td["value"].mean().float(),
                            "advantage_mean": adv.abs().mean()}, batch_size=[])  # fmt: skip
@@ -375,7 +444,7 @@ class TrainState:
     actor: FeedbackActor
     critic: Critic
     optimizer: torch.optim.Optimizer
-    noise: FlexorNoise
+    noise: FlexorNoise | GainNoise
     env: VirtualBipedEnv
     episode: int = 0
     history: list = dataclasses.field(default_factory=list)
@@ -451,6 +520,10 @@ def build(env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, actor_cfg: ActorConfig,
                          "with actor.w_act_entries=couplings the projection afterwards would "
                          "change its direction and length: use algo=cpg_actor_critic, or "
                          "actor.w_act_entries=all")  # fmt: skip
+    if algo.exploration == "gains" and algo.actor_signal == "advantage" and actor_cfg.learn_w_act:
+        raise ValueError("algo.exploration=gains explores the gains only: the advantage actor "
+                         "would get no gradient for W_act; use algo.exploration=action with "
+                         "actor.learn_w_act=true")  # fmt: skip
     torch.manual_seed(seed)
     bs = (algo.rollout_batch,) if algo.rollout_batch > 1 else ()
     env = VirtualBipedEnv(env_cfg, cpg_cfg, batch_size=bs, seed=seed)
@@ -463,12 +536,17 @@ def build(env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, actor_cfg: ActorConfig,
         params = [p for p in actor.parameters() if p.requires_grad]
     opt_cls = torch.optim.SGD if algo.optimizer == "sgd" else torch.optim.Adam
     optimizer = opt_cls(params, lr=algo.actor_lr)
-    noise = FlexorNoise(
-        algo.noise_sigma,
-        seed=10_007 * seed + 1,
-        corr=algo.noise_corr,
-        antithetic=algo.noise_antithetic,
-    )
+    if algo.exploration == "gains":
+        noise = GainNoise(
+            algo.noise_sigma, seed=10_007 * seed + 1, antithetic=algo.noise_antithetic
+        )
+    else:
+        noise = FlexorNoise(
+            algo.noise_sigma,
+            seed=10_007 * seed + 1,
+            corr=algo.noise_corr,
+            antithetic=algo.noise_antithetic,
+        )
     return TrainState(actor, critic, optimizer, noise, env)
 
 
@@ -684,6 +762,8 @@ def _learn(state: TrainState, algo: AlgoConfig, loss_fn: CPGActorLoss, policy, t
                 state.step_scale = algo.step_after_walk
                 for group in state.optimizer.param_groups:
                     group["lr"] *= algo.step_after_walk
+            if algo.noise_after_walk != 1.0:  # sigma is saved with the state
+                state.noise.sigma = max(algo.noise_min, state.noise.sigma * algo.noise_after_walk)
             state.first_walk_gains = [float(g) for g in actor.gains.detach()]
             state.first_walk_actor = _actor_copy(actor)
             log.info("walks after %d episodes: gains %s", ep + 1, actor.gains.tolist())

@@ -131,6 +131,15 @@ class FeedbackActor(nn.Module):
         feed = matsuoka.structured_feedback(sensors, self.gains, self.basis)
         return feed + matsuoka.batch_invariant_matvec(self.w_act, y)
 
+    def with_gains(
+        self, sensors: torch.Tensor, y: torch.Tensor, gains: torch.Tensor
+    ) -> torch.Tensor:
+        """The actor's output with other gains, ``(..., 8)`` matching ``sensors``' leading
+        dimensions (one set per row; ``(8,)`` for all), and its own ``W_act``: the rollouts
+        of parameter-space exploration (``algo.exploration=gains``)."""
+        feed = matsuoka.feedback_per_row(sensors, gains, self.basis)
+        return feed + matsuoka.batch_invariant_matvec(self.w_act, y)
+
     @torch.no_grad()
     def clip_(self) -> None:
         """Project the gains onto the box ``[-gain_box, gain_box]``, and a learned
@@ -170,8 +179,7 @@ class FeedbackPopulation(nn.Module):
         self.register_buffer("basis", torch.as_tensor(matsuoka.FEEDBACK_BASIS, dtype=torch.float32))
 
     def forward(self, sensors: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-        a = (self.gains @ self.basis.reshape(8, -1)).reshape(-1, matsuoka.N_NEURONS, 8)
-        return (sensors[..., None, :] * a).sum(-1)
+        return matsuoka.feedback_per_row(sensors, self.gains, self.basis)
 
 
 def make_actor_module(actor: nn.Module, out_key="action") -> TensorDictModule:

@@ -155,6 +155,13 @@ def structured_feedback(s, gains, basis=FEEDBACK_BASIS):
     return batch_invariant_matvec(feedback_matrix(gains, basis), s)
 
 
+def feedback_per_row(s, gains, basis):
+    """``Feed(S_i; a_i)`` with one set of gains per row: ``gains (..., 8)`` matching the
+    leading dimensions of ``s (..., 8)`` (or ``(8,)`` for all); torch tensors."""
+    a = (gains @ basis.reshape(8, -1)).reshape(*gains.shape[:-1], N_NEURONS, 8)
+    return (s[..., None, :] * a).sum(-1)
+
+
 def batch_invariant_matvec(a, x):
     """``x @ a.T`` over the leading dimensions of ``x``, with the same rounding for every
     row whatever the batch size (see :func:`structured_feedback`)."""

@@ -53,6 +53,8 @@ def label(summary: dict, run: Path | None = None) -> str:
         method = str(OmegaConf.select(cfg, "algo.name", default=method))
         if OmegaConf.select(cfg, "algo.actor_signal", default="dq_du") == "advantage":
             method = f"{method} (advantage actor)"  # the likelihood-ratio variant
+        if OmegaConf.select(cfg, "algo.exploration", default="action") == "gains":
+            method = f"{method} (exploring in the gains)"
     reward = summary.get("reward", "paper")
     return method if reward == "paper" else f"{method} ({reward} reward)"
 
