@@ -480,6 +480,39 @@ def test_the_step_shrinks_once_the_first_walk_test_passes():
     assert fresh.optimizer.param_groups[0]["lr"] == pytest.approx(0.0025)
 
 
+def test_training_episodes_lengthen_once_the_first_walk_test_passes():
+    """algo.episode_s_after_walk: from Taga's gains the walk test passes after episode 1;
+    that episode lasts env.episode_s (0.5 s = 17 steps of 30 ms), every later one 0.8 s
+    (27 steps; Taga's gait does not fall), while the walk test keeps its own 4 s. A run
+    stopped after two episodes and resumed from its state repeats the uninterrupted one
+    (the length comes back from the state's first walk)."""
+    from cpgrl.evaluate import EvalConfig
+    from cpgrl.gait import WalkCriterion
+
+    def run(episodes, saved=None):
+        algo = AlgoConfig(episodes=episodes, eval_every=1, eval_min_gap=0, result_every=1000,
+                          episode_s_after_walk=0.8, stop_when_settled=False)  # fmt: skip
+        env = VirtualEnvConfig(episode_s=0.5, backend="native")
+        state = build(env, CPGConfig(), ActorConfig(preset="taga"), CriticConfig(), algo, seed=0)
+        if saved is not None:
+            state.load_state_dict(saved)
+        crit = WalkCriterion(duration_s=4.0, window_s=2.0, min_touchdowns=1)
+        out = train(state, algo, crit, EvalConfig(push_impulses_ns=[20.0], long_s=4.0))
+        return state, out
+
+    whole_state, whole = run(4)
+    assert whole["episodes_to_walk"] == 1
+    lengths = [m["episode_length_s"] for m in whole["history"]]
+    assert lengths == pytest.approx([17 * 0.03, 27 * 0.03, 27 * 0.03, 27 * 0.03])
+    assert all(m["eval_time_s"] == pytest.approx(4.0, abs=0.031) for m in whole["history"])
+    part, _ = run(2)
+    _, resumed = run(4, saved=part.state_dict())
+    assert strip(resumed["history"]) == strip(whole["history"])
+    assert resumed["final_gains"] == whole["final_gains"]
+    with pytest.raises(ValueError, match="algo.episode_s_after_walk"):
+        AlgoConfig(episode_s_after_walk=-1.0)
+
+
 def test_the_advantage_actor_trains_and_its_bad_combinations_are_refused():
     """A short run with actor_signal=advantage logs |A| and moves the gains; white noise
     only (its score is that of white noise), and cpg_nac's natural step is not combined

@@ -236,7 +236,7 @@ BAD = [
     ("algo.checkpoint_every=0", "algo.checkpoint_every"), ("algo.eval_every=0", "algo.eval_every"),
     ("algo.episodes=0", "algo.episodes"), ("algo.nstep=0", "algo.nstep"),
     ("env.perturbations=[{kind:push,duration_s:0}]", "env.perturbations[].duration_s"),
-    ("env.init_noise=-0.1", "env.init_noise"),
+    ("env.init_noise=-0.1", "env.init_noise"), ("algo.episode_s_after_walk=-1", "algo.episode_s_after_walk"),
     ("+algo.bogus=3", "algo.bogus"), ("video.format=avi", "video.format"),
     ("cpg.tau_distal=1e-5", "cpg.tau_distal"),
 ]  # fmt: skip

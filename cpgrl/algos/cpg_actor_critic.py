@@ -84,6 +84,11 @@ class AlgoConfig:
         noise_after_walk: once the walk test first passes, the exploration's sigma is
             multiplied by this (1: unchanged; ``noise_min`` still floors it): exploration
             as wide as the search needed keeps moving a walking controller.
+        episode_s_after_walk: once the walk test first passes, training episodes last
+            this long (s; 0: ``env.episode_s`` throughout). The walk test runs 20 s while
+            a training episode runs 5 s: a learner climbing the 5 s return can move a
+            walking controller to one that falls after 5 s; episodes as long as the test
+            make the late phase climb the return the test asks for.
         w_act_lr_scale: a learned ``W_act``'s step size is ``actor_lr`` times this (1: the
             same as the gains'; the natural step ignores it).
         grad_normalize: ``"mean"`` (divide the summed gradient by the trajectory length)
@@ -146,6 +151,7 @@ class AlgoConfig:
     w_act_lr_scale: float = 1.0
     step_after_walk: float = 1.0
     noise_after_walk: float = 1.0
+    episode_s_after_walk: float = 0.0
     optimizer: str = "adam"
     grad_normalize: str = "mean"
     grad_at: str = "executed"
@@ -182,6 +188,7 @@ class AlgoConfig:
         check_float("algo.w_act_lr_scale", self.w_act_lr_scale, 0.0, lo_open=True)
         check_float("algo.step_after_walk", self.step_after_walk, 0.0, lo_open=True)
         check_float("algo.noise_after_walk", self.noise_after_walk, 0.0, lo_open=True)
+        check_float("algo.episode_s_after_walk", self.episode_s_after_walk, 0.0)
         check_choice("algo.optimizer", self.optimizer, ("sgd", "adam"))
         check_choice("algo.grad_normalize", self.grad_normalize, ("mean", "sum"))
         check_choice("algo.grad_at", self.grad_at, ("executed", "policy"))
@@ -594,10 +601,11 @@ def train(
     else:
         loss_fn = CPGActorLoss(actor, critic, algo.grad_normalize, algo.grad_at)
     policy = exploration_policy(actor, state.noise)
-    max_steps = env.config.max_steps
     n_batch = algo.rollout_batch
     # a resumed run that had already stopped (its first walk, or settled) learns no more
     while state.episode < algo.episodes and not _should_stop(state, algo):
+        _set_episode_length(state, algo)  # from the state: a resumed run gets it back
+        max_steps = env.config.max_steps
         t0 = time.perf_counter()
         # --- phase 1: roll out episodes with the actor fixed, plus exploration noise
         # (env.fast_rollout: torchrl's env.rollout to the bit, without its per-step cost)
@@ -662,6 +670,14 @@ def train(
         "stopped_early": _should_stop(state, algo) and state.episode < algo.episodes,
         "history": state.history,
     }
+
+
+def _set_episode_length(state: TrainState, algo: AlgoConfig) -> None:
+    """``algo.episode_s_after_walk``: the training episodes' length once the walk test
+    first passed (the env's time limit; the walk test and the evaluations set their own)."""
+    s = algo.episode_s_after_walk
+    if s > 0 and state.first_walk is not None and state.env.config.episode_s != s:
+        state.env.config = dataclasses.replace(state.env.config, episode_s=s)
 
 
 def algo_learns_w(state: TrainState) -> bool:
