@@ -80,9 +80,10 @@ def test_noise_mirrors_flexor_and_extensor():
 
 
 def small_run(tmp_episodes, seed=0, name="cpg_actor_critic", **kw):
+    kw = {"episodes_per_update": 2 if name == "cpg_nac" else 1, **kw}
     algo = AlgoConfig(
         name=name, episodes=tmp_episodes, optimizer="adam", actor_lr=0.05, eval_every=4,
-        eval_min_gap=100, episodes_per_update=2 if name == "cpg_nac" else 1, **kw,
+        eval_min_gap=100, **kw,
     )  # fmt: skip
     env = VirtualEnvConfig(episode_s=1.0)
     state = build(
@@ -103,18 +104,29 @@ def strip(history):
         ("cpg_nac", {"nac_critic": "compatible", "nac_window": 9}),
         ("cpg_actor_critic", {"actor_signal": "advantage", "step_after_walk": 0.3}),
         ("cpg_actor_critic", {"actor_signal": "advantage", "exploration": "gains"}),
+        (
+            "cpg_actor_critic",
+            {
+                "actor_signal": "advantage",
+                "exploration": "gains",
+                "rollout_batch": 2,
+                "episodes_per_update": 2,
+                "noise_antithetic": True,
+            },
+        ),  # fmt: skip
     ],
 )
 def test_resume_reproduces_the_uninterrupted_run(name, kw):
     """Interrupted after 11 of 14 episodes (for cpg_nac mid-update: its Fisher sum, and
-    the compatible regression's episodes, are saved)."""
+    the compatible regression's episodes, are saved; with mirrored pairs after 10, the
+    last whole batch)."""
     from cpgrl.gait import WalkCriterion
 
     crit = WalkCriterion(duration_s=1.0, window_s=0.5, min_touchdowns=0)
     full, algo = small_run(14, name=name, **kw)
     whole = train(full, algo, crit)
     part, algo3 = small_run(14, name=name, **kw)
-    algo3.episodes = 11
+    algo3.episodes = 11 - 11 % kw.get("rollout_batch", 1)
     train(part, algo3, crit)
     saved = part.state_dict()
     assert (saved["fisher"] is not None) == (name == "cpg_nac")
@@ -511,6 +523,9 @@ def test_training_episodes_lengthen_once_the_first_walk_test_passes():
     assert resumed["final_gains"] == whole["final_gains"]
     with pytest.raises(ValueError, match="algo.episode_s_after_walk"):
         AlgoConfig(episode_s_after_walk=-1.0)
+    with pytest.raises(ValueError, match="above env.episode_s=0.5"):  # it would shorten them
+        build(VirtualEnvConfig(episode_s=0.5), CPGConfig(), ActorConfig(), CriticConfig(),
+              AlgoConfig(episode_s_after_walk=0.3), seed=0)  # fmt: skip
 
 
 def test_the_advantage_actor_trains_and_its_bad_combinations_are_refused():
@@ -536,7 +551,8 @@ def test_gain_exploration_runs_each_rollout_with_its_own_perturbed_gains():
     noise-free actor with the gains a + delta_j (batched-equals-looped: each perturbed
     rollout re-run alone with those gains); delta_j is held for the episode, drawn as
     sigma * randn(B, 8) from the noise's generator, mirrored across the batch's halves
-    with noise_antithetic; the critic's exploration input u - pi(S) is J_t delta_j."""
+    with noise_antithetic; the critic's exploration input u - pi(S) is J_t delta_j; the
+    bootstrap step after episode j acts with a + delta_j too."""
     from cpgrl.algos.cpg_actor_critic import GainNoise
     from cpgrl.cpg.feedback import make_actor_module
 
@@ -566,10 +582,18 @@ def test_gain_exploration_runs_each_rollout_with_its_own_perturbed_gains():
         torch.testing.assert_close(
             td["action"][j] - td["action_mean"][j], j_delta, rtol=1e-4, atol=1e-5
         )
-    # a single step after the batch (the bootstrap's) gets a fresh draw, not the held one
-    g = torch.Generator()
-    g.set_state(state.noise.generator.get_state())
-    torch.testing.assert_close(state.noise.draw(()), 0.3 * torch.randn(8, generator=g))
+    # the bootstrap step after episode j acts with a + delta_j, as its rollout did, and
+    # draws nothing (the run's noise sequence does not depend on the batch size)
+    from cpgrl.algos.cpg_actor_critic import _bootstrap
+
+    policy = exploration_policy(state.actor, state.noise)
+    before = state.noise.generator.get_state()
+    for j in range(4):
+        boot = _bootstrap(state, policy, td[j])
+        torch.testing.assert_close(boot["gain_noise"], delta[j, 0])
+        alone = FeedbackActor(ActorConfig(gains=(state.actor.gains + delta[j, 0]).tolist()))
+        torch.testing.assert_close(boot["action"], alone(boot["sensors"], boot["cpg", "y"]))
+    assert torch.equal(state.noise.generator.get_state(), before)
 
 
 def test_the_gain_exploration_score_is_delta_over_sigma_squared():

@@ -65,11 +65,14 @@ class AlgoConfig:
             pi(S) by ``J_t delta``, state-dependent and held for the episode, as CMA-ES's
             candidates are; with ``actor_signal=advantage`` the score is
             ``delta / sigma^2``).
-        noise_decay, noise_min: per-episode decay of sigma, and its floor.
+        noise_decay, noise_min: per-episode decay of sigma, and its floor (applied after
+            each batch of ``rollout_batch`` rollouts, as ``noise_decay**rollout_batch``:
+            the rollouts of a batch all draw with its first sigma and are scored with it).
         noise_corr: the exploration's correlation from one RL step to the next (0: white,
             the paper's; rho: an AR(1) process with the same sigma, see ``FlexorNoise``).
         noise_antithetic: with ``rollout_batch`` even, the second half of a batch's
-            rollouts explores with the first half's noise negated, step for step (mirrored
+            rollouts explores with the first half's noise negated, step for step (with
+            ``exploration="gains"``: the first half's ``delta``, for the episode) (mirrored
             sampling: each rollout's noise is still N(0, sigma^2), so every per-episode
             gradient is unchanged in expectation). Meant for the likelihood-ratio signals
             (``actor_signal=advantage``, ``cpg_nac``'s compatible critic), which multiply
@@ -282,9 +285,10 @@ class GainNoise(nn.Module):
 
     :meth:`draw` returns the held ``delta`` for the batch shape it was drawn with (the
     first call after :meth:`restart`: the rollout's first step); a call with another batch
-    shape (a single step's, such as the bootstrap's after a batch of rollouts) gets a fresh
-    draw that is not held. With ``antithetic=True`` and an even batch ``2m``, rollouts
-    ``m..2m-1`` run ``-delta`` of rollouts ``0..m-1``. Owns its generator."""
+    shape gets a fresh draw that is not held. :meth:`hold` sets the held ``delta`` (the
+    bootstrap step after an episode of a batch acts with that episode's own ``a +
+    delta_j``, as its rollout did). With ``antithetic=True`` and an even batch ``2m``,
+    rollouts ``m..2m-1`` run ``-delta`` of rollouts ``0..m-1``. Owns its generator."""
 
     def __init__(self, sigma: float, seed: int, antithetic: bool = False):
         super().__init__()
@@ -295,6 +299,9 @@ class GainNoise(nn.Module):
 
     def restart(self) -> None:
         self._delta = None
+
+    def hold(self, delta: torch.Tensor) -> None:
+        self._delta = delta
 
     def draw(self, batch_shape) -> torch.Tensor:
         batch_shape = tuple(batch_shape)
@@ -385,14 +392,23 @@ class CPGAdvantageLoss(LossModule):
     ``A_t`` the ``"advantage"`` entry of the trajectory (held constant; written by
     :func:`nstep_advantage`, as torchrl's value estimators write theirs before a loss).
     Its gradient is ``-(1/T) sum_t A_t J_t^T eps_t / sigma^2``, ``J_t = d mu_t / dpsi``:
-    the policy gradient of the Gaussian exploration with the critic as baseline.
+    the policy gradient of the Gaussian exploration with the critic as baseline. With a
+    ``"gain_noise"`` entry (``exploration="gains"``: one ``delta`` per episode) it is
+    ``-(1/T) sum_t A_t (a . delta) / sigma^2`` instead, of gradient ``-(1/T) sum_t A_t
+    delta / sigma^2`` in the gains ``a`` (the score of ``N(a, sigma^2 I)`` at ``a +
+    delta``). There ``V(S_t)`` for ``t > 0`` depends on ``delta`` (the state the perturbed
+    gains led to), so ``A_t`` is not a zero-mean control variate: the step follows the
+    gradient of the summed advantages, the true one to first order in ``delta`` as far as
+    the critic is the unperturbed policy's.
 
     Args:
-        actor: the :class:`FeedbackActor`; noise: the :class:`FlexorNoise` (its sigma);
-        normalize: ``"mean"`` or ``"sum"`` over time.
+        actor: the :class:`FeedbackActor`; noise: the :class:`FlexorNoise` or
+            :class:`GainNoise` (its sigma); normalize: ``"mean"`` or ``"sum"`` over time.
     """
 
-    def __init__(self, actor: FeedbackActor, noise: FlexorNoise, normalize: str = "mean"):
+    def __init__(
+        self, actor: FeedbackActor, noise: FlexorNoise | GainNoise, normalize: str = "mean"
+    ):
         super().__init__()
         self.actor = actor
         self.noise = noise
@@ -532,6 +548,10 @@ def build(env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, actor_cfg: ActorConfig,
                          "would get no gradient for W_act; use algo.exploration=action with "
                          "actor.learn_w_act=true")  # fmt: skip
     torch.manual_seed(seed)
+    if 0 < algo.episode_s_after_walk < env_cfg.episode_s:
+        raise ValueError(f"algo.episode_s_after_walk={algo.episode_s_after_walk} lengthens the "
+                         f"training episodes after the first walk: set it above "
+                         f"env.episode_s={env_cfg.episode_s}, or 0 (off)")  # fmt: skip
     bs = (algo.rollout_batch,) if algo.rollout_batch > 1 else ()
     env = VirtualBipedEnv(env_cfg, cpg_cfg, batch_size=bs, seed=seed)
     actor = FeedbackActor(actor_cfg)
@@ -690,6 +710,19 @@ def _should_stop(state: TrainState, algo: AlgoConfig) -> bool:
     return algo.stop_when_settled and state.settled is not None
 
 
+def _bootstrap(state: TrainState, policy, td: TensorDictBase) -> TensorDictBase | None:
+    """The step after an episode's last (None where it terminated), with the actor's
+    action and its exploration: exploring in the gains, that episode's own ``a + delta_j``
+    (the behaviour policy of its rollout), whatever the batch it ran in."""
+    last = td[-1]["next"]
+    if bool(last["terminated"]):
+        return None
+    with torch.no_grad():
+        if "gain_noise" in td.keys():
+            state.noise.hold(td[-1]["gain_noise"])
+        return policy(last.clone())
+
+
 def _learn(state: TrainState, algo: AlgoConfig, loss_fn: CPGActorLoss, policy, td,
            criterion: WalkCriterion, protocol: EvalConfig, batch_survived: bool) -> dict:  # fmt: skip
     """Learn from one rolled-out episode: the critic's pass, the actor's gradient (and
@@ -700,10 +733,7 @@ def _learn(state: TrainState, algo: AlgoConfig, loss_fn: CPGActorLoss, policy, t
     ep = state.episode
     actor, critic = state.actor, state.critic
     last = td[-1]["next"]
-    bootstrap = None
-    if not bool(last["terminated"]):  # the step after the last, with the actor's action
-        with torch.no_grad():
-            bootstrap = policy(last.clone())
+    bootstrap = _bootstrap(state, policy, td)
     # critic: on-line EM over the episode in time order
     cstats = critic.update(td, bootstrap, algo.gamma, algo.nstep)
     # --- phase 2: actor step on the saved trajectory
@@ -746,7 +776,9 @@ def _learn(state: TrainState, algo: AlgoConfig, loss_fn: CPGActorLoss, policy, t
         }
         if (ep - algo.critic_warmup + 1) % k == 0:
             lstats.update(lstats_nat)
-    state.noise.sigma = max(algo.noise_min, state.noise.sigma * algo.noise_decay)
+    n = algo.rollout_batch  # a batch's rollouts all drew with its first sigma: decay after
+    if (ep + 1) % n == 0:  # the batch (by decay^n: the same schedule), so the score divides by it
+        state.noise.sigma = max(algo.noise_min, state.noise.sigma * algo.noise_decay**n)
     # --- metrics
     hip_x = td["next", "hip_pos"][:, 0]
     length = float(td["next", "time"][-1])
@@ -763,7 +795,6 @@ def _learn(state: TrainState, algo: AlgoConfig, loss_fn: CPGActorLoss, policy, t
         **{f"a{i + 1}": float(g) for i, g in enumerate(actor.gains.detach())},
     }
     # with a batch of rollouts the actor only changes between batches: test there
-    n = algo.rollout_batch
     due = (ep + 1) % algo.eval_every < n
     gap_ok = ep - state.last_eval >= algo.eval_min_gap
     if (ep + 1) % n == 0 and (due or (batch_survived and gap_ok)):
