@@ -16,10 +16,10 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.slow  # 40+ s: .ci/run measured 939 s of its 900 on 2026-12-19
-def test_the_wheel_in_a_fresh_venv_trains_from_an_empty_folder_by_its_console_script(tmp_path):
+def build_wheel(tmp_path: Path) -> tuple[Path, list[str]]:
+    """The wheel of a copy of the tracked sources (the build writes build/ and
+    *.egg-info/ beside them), and the tracked files."""
     wheels, src = tmp_path / "wheels", tmp_path / "src"
-    # a copy of the tracked sources: the build writes build/ and *.egg-info/ beside them
     files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True,
                            check=True).stdout.split()  # fmt: skip
     for name in files:
@@ -29,13 +29,28 @@ def test_the_wheel_in_a_fresh_venv_trains_from_an_empty_folder_by_its_console_sc
     subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation",
                     "-w", str(wheels), str(src)], check=True, capture_output=True, timeout=300)  # fmt: skip
     (wheel,) = wheels.glob("cpgrl-*.whl")
+    return wheel, files
+
+
+def test_the_wheel_holds_every_file_of_the_package_and_the_console_scripts(tmp_path):
+    """Every tracked file of the package is in the wheel (cpgrl/'s modules, conf/ as
+    cpgrl/conf, urdf/ as cpgrl/urdf: pyproject's package-dir), and the console scripts
+    point at the recipes: what an installed cpgrl needs (CI installs editable; the slow
+    test below trains from the wheel)."""
+    wheel, files = build_wheel(tmp_path)
     with zipfile.ZipFile(wheel) as z:
         names = z.namelist()
         scripts = z.read(next(n for n in names if n.endswith("entry_points.txt"))).decode()
     assert "cpgrl-train = cpgrl.recipes.train:main" in scripts
-    for name in ("cpgrl/conf/train.yaml", "cpgrl/conf/algo/cpg_actor_critic.yaml",
-                 "cpgrl/urdf/taga_biped.urdf", "cpgrl/envs/physics/native.py"):  # fmt: skip
-        assert name in names, name
+    package = [f if f.startswith("cpgrl/") else f"cpgrl/{f}" for f in files
+               if f.split("/")[0] in ("cpgrl", "conf", "urdf") and (ROOT / f).is_file()]  # fmt: skip
+    assert "cpgrl/conf/algo/advantage_gains.yaml" in package
+    assert not set(package) - set(names), sorted(set(package) - set(names))
+
+
+@pytest.mark.slow  # 40+ s: .ci/run measured 939 s of its 900 on 2026-12-19
+def test_the_wheel_in_a_fresh_venv_trains_from_an_empty_folder_by_its_console_script(tmp_path):
+    wheel, _ = build_wheel(tmp_path)
     # pip install <wheel> into a fresh venv (not editable). The dependencies come from this
     # environment's site-packages through a .pth file (no network here); a .pth file's own
     # directory entries are not site dirs, so this checkout's editable install stays out.

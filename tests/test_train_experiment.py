@@ -115,6 +115,49 @@ def test_resume_continues_the_run_with_its_own_config(tmp_path):
     assert (run / "logs" / "scalars" / "return.csv").read_text().count("\n") == 5
 
 
+def test_resume_auto_decides_per_folder(tmp_path):
+    """resume=auto (what reproduce.py passes to every job) through runfolder.start_run, in
+    process with the config train.py composes: an empty folder starts afresh; a started
+    run (config.yaml, no checkpoint yet) resumes from its start; a finished one (its
+    summary.json) is RunDone carrying that summary, and nothing in it is written; a run
+    made with another config is refused naming the key; resume=maybe is refused. (The
+    end-to-end sweep through train.py: the slow test below.)"""
+    from hydra import compose, initialize_config_module
+
+    from cpgrl.config import TrainRunConfig, register_configs
+    from cpgrl.recipes import train as recipe
+    from cpgrl.recipes.runfolder import RunDone, RunError, finish, save_config, start_run
+
+    def start(out, *extra):  # (resume as decided: start_run sets it in the given config,
+        dcfg = compose("train", overrides=[*TINY, *extra])  # the checkpoint or None, changes)
+        _, _, saved, changed = start_run(out, dcfg, TrainRunConfig, recipe.METHOD, recipe.RESUMABLE)
+        return dcfg.resume, saved, changed
+
+    register_configs()
+    with initialize_config_module(version_base="1.3", config_module="cpgrl.conf"):
+        assert start(tmp_path / "empty", "resume=auto") == (False, None, {})
+        started = tmp_path / "started"
+        started.mkdir()
+        save_config(started, compose("train", overrides=TINY))
+        assert start(started, "resume=auto") == (True, None, {})
+        done = tmp_path / "done"
+        done.mkdir()
+        save_config(done, compose("train", overrides=TINY))
+        finish(done, {"episodes": 4, "walked": False})
+        before = {p.name: p.read_bytes() for p in done.iterdir()}
+        with pytest.raises(RunDone) as err:
+            start(done, "resume=auto")
+        assert err.value.summary == {"episodes": 4, "walked": False}
+        assert {p.name: p.read_bytes() for p in done.iterdir()} == before
+        other = tmp_path / "other"
+        other.mkdir()
+        save_config(other, compose("train", overrides=[*TINY, "algo.gamma=0.9"]))
+        with pytest.raises(RunError, match=r"algo.gamma \(0.9 in the run, 0.985 now\)"):
+            start(other, "resume=auto")
+        with pytest.raises(RunError, match="resume must be true, false or auto"):
+            start(tmp_path / "bad", "resume=maybe")
+
+
 @pytest.mark.slow  # about 40-70 s: CI (900 s) measured 869 s on 2026-12-19 with it
 def test_resume_auto_finishes_a_sweep_interrupted_part_way(tmp_path):
     """A two-seed multirun whose seed 0 finished and whose seed 1 never started, run again
