@@ -32,10 +32,15 @@ def test_the_pattern_finds_the_readmes_commands():
 
 def test_the_module_list_is_the_package():
     """docs/architecture.md lists every module of the package, and only existing files
-    (the recipes moved into cpgrl/recipes/ once and the list kept the old paths)."""
+    (the recipes moved into cpgrl/recipes/ once and the list kept the old paths), each
+    with its length as wc -l counts it (13 of them had gone stale by 2026-12-19)."""
     text = (ROOT / "docs" / "architecture.md").read_text()
     listed = set(re.findall(r"^\| `([\w/]+\.py)` \| \d+ \|", text, re.M))
     package = {p.relative_to(ROOT).as_posix() for p in (ROOT / "cpgrl").rglob("*.py")
                if p.name != "__init__.py" or p.parent.name == "cpgrl"}  # fmt: skip
     assert package - listed == set(), "modules missing from docs/architecture.md"
     assert {p for p in listed if not (ROOT / p).is_file()} == set(), "listed but absent"
+    lengths = {p: int(n) for p, n in re.findall(r"^\| `([\w/]+\.py)` \| (\d+) \|", text, re.M)}
+    stale = {p: (n, len((ROOT / p).read_text().splitlines())) for p, n in lengths.items()
+             if n != len((ROOT / p).read_text().splitlines())}  # fmt: skip
+    assert stale == {}, f"docs/architecture.md's lengths (listed, wc -l): {stale}"
