@@ -62,6 +62,30 @@ def test_summary_counts_episodes_to_walk(tmp_path):
     assert "| 6 | 4 | 2.0 | yes | 1.00 | +60 / -80 | yes | 1.00 | +40 / -60 | 3/4 | 5 |" in s0
 
 
+def test_the_rank_test_against_hand_counts_and_the_exact_permutation_p(tmp_path):
+    """rank_test: U counted by hand, ties one half, a run that never walked ranked last;
+    p exact over the 20 splits of 3 + 3 (fully separated: the two extreme splits of 20,
+    p = 0.1; the same values on both sides: p = 1); sampled where the splits are many.
+    Through the CLI: --versus adds it to the aggregate."""
+    from cpgrl.recipes.summarize import rank_test
+
+    assert rank_test([1, 2, 3], [4, 5, 6]) == {"u": 9.0, "pairs": 9, "p": 0.1, "exact": True}
+    assert rank_test([4, 5, 6], [1, 2, 3])["u"] == 0.0
+    assert rank_test([1, 2, 3], [1, 2, 3]) == {"u": 4.5, "pairs": 9, "p": 1.0, "exact": True}
+    assert rank_test([10, None], [20, 5])["u"] == 1.0  # only 10 < 20; never walked: after all
+    big = rank_test(list(range(20)), list(range(100, 120)), n_perm=2000)
+    assert big["u"] == 400 and not big["exact"] and big["p"] == 0.0
+    fake_run(tmp_path / "a" / "s0", walk_at=0)
+    fake_run(tmp_path / "a" / "s1", walk_at=1)
+    fake_run(tmp_path / "b" / "s0", walk_at=3)
+    fake_run(tmp_path / "b" / "s1", walk_at=None)
+    proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "summarize.py"), str(tmp_path / "a"),
+                           "--versus", str(tmp_path / "b")], capture_output=True, text=True, check=True)  # fmt: skip
+    versus = json.loads(proc.stdout.strip().splitlines()[-1])["versus"]
+    # 1 and 2 episodes against 4 and never: every pair sooner; 2 of the 6 splits as extreme
+    assert versus == {"u": 4.0, "pairs": 4, "p": round(2 / 6, 4), "exact": True}
+
+
 def test_a_ppo_run_is_counted_from_its_batch_rows(tmp_path):
     """PPO's rows are batches with counts since the start: the first walk is the batch
     row where the walk test passed (episodes 240, wall 30.5 s, 3,000 frames x 5 ms)."""

@@ -12,15 +12,25 @@ episode at which the result settled (held for ``algo.settle_after`` walk tests: 
 run with ``algo.stop_when_settled=true``, the default, ends).
 A run still in progress is read from its episodes.csv. Below the table: counts, medians
 and ranges; the last stdout line is the same aggregate as one JSON object.
+
+    python experiments/summarize.py <folders A ...> --versus <folders B ...>
+
+also tests whether A's first walks come sooner than B's (:func:`rank_test`: the
+Mann-Whitney U and a two-sided permutation p; a run that never walked ranks last), in
+the aggregate as ``"versus"``.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import itertools
 import json
+import math
 import statistics
 from pathlib import Path
+
+import numpy as np
 
 from cpgrl.recipes.runfolder import dumps  # strict JSON: null for NaN
 
@@ -108,14 +118,59 @@ def aggregate(runs: list[dict]) -> dict:
     }  # fmt: skip
 
 
+def _ranks(x: np.ndarray) -> np.ndarray:
+    """Ranks from 1, ties given their mean rank."""
+    order = np.argsort(x, kind="stable")
+    r = np.empty(len(x))
+    i = 0
+    while i < len(x):
+        j = i
+        while j + 1 < len(x) and x[order[j + 1]] == x[order[i]]:
+            j += 1
+        r[order[i : j + 1]] = (i + j) / 2 + 1
+        i = j + 1
+    return r
+
+
+def rank_test(a: list, b: list, n_perm: int = 200_000, seed: int = 0) -> dict:
+    """Whether the episodes to the first walk ``a`` come sooner than ``b`` (None: never
+    walked, ranked after every walk). ``u``: the pairs (x in a, y in b) with x < y, a tie
+    counting one half, of ``pairs`` = len(a) len(b) (the Mann-Whitney U; ``pairs / 2``:
+    no difference). ``p``: two-sided permutation p of the rank sum of ``a`` over every
+    split of the pooled runs into groups of len(a) and len(b) (exact up to ``n_perm``
+    splits, ten against ten included; else ``n_perm`` random ones, seeded)."""
+    if not a or not b:
+        raise ValueError("rank_test needs runs on both sides")
+    x = np.array([math.inf if v is None else float(v) for v in [*a, *b]])
+    n = len(a)
+    u = float(sum((p < q) + 0.5 * (p == q) for p in x[:n] for q in x[n:]))
+    r = _ranks(x)
+    mean = n * (len(x) + 1) / 2
+    obs = abs(r[:n].sum() - mean)
+    if math.comb(len(x), n) <= n_perm:
+        sums = np.array([r[list(c)].sum() for c in itertools.combinations(range(len(x)), n)])
+        exact = True
+    else:
+        rng = np.random.default_rng(seed)
+        sums = np.array([r[rng.permutation(len(x))[:n]].sum() for _ in range(n_perm)])
+        exact = False
+    p = float(np.mean(np.abs(sums - mean) >= obs - 1e-9))
+    return {"u": u, "pairs": n * (len(x) - n), "p": round(p, 4), "exact": exact}
+
+
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("folders", nargs="+", help="run folders or folders of run folders")
     ap.add_argument("--json", help="also write the rows and the aggregate to this file")
+    ap.add_argument("--versus", nargs="+", metavar="FOLDER",
+                    help="run folders to test the first walks against (rank_test)")  # fmt: skip
     args = ap.parse_args(argv)
     found = [r for a in args.folders for r in runs_in(Path(a))]
     if not found:
         raise SystemExit(f"no run folders (with episodes.csv) under {args.folders}")
+    others = [r for a in args.versus or [] for r in runs_in(Path(a))]
+    if args.versus and not others:
+        raise SystemExit(f"no run folders (with episodes.csv) under --versus {args.versus}")
     runs = [read_run(r) for r in found]
     print("| run | seed | episodes | first walk (episodes) | wall s to it | result walks | "
           "result speed (m/s) | result pushes (N s) | final walks | final speed (m/s) | "
@@ -136,6 +191,16 @@ def main(argv: list[str] | None = None) -> dict:
           f"result walks {agg['result_walks']}/{agg['runs']}, survives +-60 N s "
           f"{agg['result_survives_60']}/{agg['runs']}; final walks {agg['final_walks']}/"
           f"{agg['runs']}, survives +-60 N s {agg['final_survives_60']}/{agg['runs']}")  # fmt: skip
+    if others:
+        theirs = [read_run(r) for r in others]
+        if not all(r["done"] for r in runs + theirs):
+            raise SystemExit("--versus: a run is still in progress (its first walk may come)")
+        agg["versus"] = rank_test([r["episodes_to_walk"] for r in runs],
+                                  [r["episodes_to_walk"] for r in theirs])  # fmt: skip
+        t = agg["versus"]
+        print(f"first walks against {len(theirs)} runs of --versus: U = {t['u']:g} of "
+              f"{t['pairs']} pairs sooner ({t['pairs'] / 2:g}: no difference), two-sided "
+              f"permutation p = {t['p']:.2f} ({'exact' if t['exact'] else 'sampled'})")  # fmt: skip
     if args.json:
         Path(args.json).write_text(dumps({"runs": runs, "aggregate": agg}, indent=1))
     print(dumps(agg))
