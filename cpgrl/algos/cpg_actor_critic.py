@@ -284,10 +284,10 @@ class GainNoise(nn.Module):
     draw per rollout, held from :meth:`restart` (each episode's start) to the next.
 
     :meth:`draw` returns the held ``delta`` for the batch shape it was drawn with (the
-    first call after :meth:`restart`: the rollout's first step); a call with another batch
-    shape gets a fresh draw that is not held. :meth:`hold` sets the held ``delta`` (the
-    bootstrap step after an episode of a batch acts with that episode's own ``a +
-    delta_j``, as its rollout did). With ``antithetic=True`` and an even batch ``2m``,
+    first call after :meth:`restart`, the rollout's first step, draws and holds it; a
+    call with another batch shape draws and holds anew). :meth:`hold` sets the held
+    ``delta`` (the bootstrap step after an episode of a batch acts with that episode's
+    own ``a + delta_j``, as its rollout did). With ``antithetic=True`` and an even batch ``2m``,
     rollouts ``m..2m-1`` run ``-delta`` of rollouts ``0..m-1``. Owns its generator."""
 
     def __init__(self, sigma: float, seed: int, antithetic: bool = False):
@@ -312,10 +312,8 @@ class GainNoise(nn.Module):
             xi = torch.cat([half, -half])
         else:
             xi = torch.randn(*batch_shape, 8, generator=self.generator)
-        delta = xi * self.sigma
-        if self._delta is None:
-            self._delta = delta
-        return delta
+        self._delta = xi * self.sigma
+        return self._delta
 
 
 class _NoisyActor(nn.Module):
@@ -417,12 +415,11 @@ class CPGAdvantageLoss(LossModule):
     def forward(self, td: TensorDictBase) -> TensorDict:
         adv = td["advantage"].detach().to(torch.float32)
         if "gain_noise" in td.keys():  # parameter space: the score of delta, d/da (a . delta)
-            delta = td["gain_noise"].detach()
-            surrogate = adv * (self.actor.gains * delta).sum(-1) / max(self.noise.sigma, 1e-12) ** 2
+            dot = (self.actor.gains * td["gain_noise"].detach()).sum(-1)
         else:
             eps = (td["action"] - td["action_mean"])[..., 0::2].detach()
-            mu = self.actor(td["sensors"], td["cpg", "y"])[..., 0::2]
-            surrogate = adv * (mu * eps).sum(-1) / max(self.noise.sigma, 1e-12) ** 2
+            dot = (self.actor(td["sensors"], td["cpg", "y"])[..., 0::2] * eps).sum(-1)
+        surrogate = adv * dot / max(self.noise.sigma, 1e-12) ** 2
         total = surrogate.mean() if self.normalize == "mean" else surrogate.sum()
         return TensorDict({"loss_actor": -total, "q_mean": td["value"].mean().float(),
                            "advantage_mean": adv.abs().mean()}, batch_size=[])  # fmt: skip
@@ -547,11 +544,11 @@ def build(env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, actor_cfg: ActorConfig,
         raise ValueError("algo.exploration=gains explores the gains only: the advantage actor "
                          "would get no gradient for W_act; use algo.exploration=action with "
                          "actor.learn_w_act=true")  # fmt: skip
-    torch.manual_seed(seed)
     if 0 < algo.episode_s_after_walk < env_cfg.episode_s:
         raise ValueError(f"algo.episode_s_after_walk={algo.episode_s_after_walk} lengthens the "
                          f"training episodes after the first walk: set it above "
                          f"env.episode_s={env_cfg.episode_s}, or 0 (off)")  # fmt: skip
+    torch.manual_seed(seed)
     bs = (algo.rollout_batch,) if algo.rollout_batch > 1 else ()
     env = VirtualBipedEnv(env_cfg, cpg_cfg, batch_size=bs, seed=seed)
     actor = FeedbackActor(actor_cfg)
