@@ -109,8 +109,9 @@ def test_success_fraction_counts_the_seeds_that_have_walked():
 
 
 def test_the_advantage_actor_is_its_own_row(tmp_path):
-    """Four train.py folders of one method, one with algo.actor_signal=advantage in its
-    config.yaml, one also with algo.exploration=gains, one with episode_s_after_walk:
+    """Five train.py folders of one method, one with algo.actor_signal=advantage in its
+    config.yaml, one also with algo.exploration=gains, one with episode_s_after_walk, one with
+    algo.baseline=pair:
     each variant is named as such, not merged with the dQ/du learner or each other."""
     episodic_run(tmp_path / "dq" / "s0", "cpg_actor_critic", walk_at=3)
     episodic_run(tmp_path / "adv" / "s0", "cpg_actor_critic", walk_at=1)
@@ -125,13 +126,27 @@ def test_the_advantage_actor_is_its_own_row(tmp_path):
     (tmp_path / "long" / "s0" / "config.yaml").write_text(
         "algo:\n  name: cpg_actor_critic\n  episode_s_after_walk: 20.0\n"
     )
+    episodic_run(tmp_path / "pair" / "s0", "cpg_actor_critic", walk_at=4)
+    (tmp_path / "pair" / "s0" / "config.yaml").write_text(
+        "algo:\n  name: cpg_actor_critic\n  actor_signal: advantage\n  exploration: gains\n"
+        "  baseline: pair\n"
+    )
     proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "compare.py"), str(tmp_path / "dq"),
-                           str(tmp_path / "adv"), str(tmp_path / "gains"), str(tmp_path / "long"), "--out", str(tmp_path / "cmp")],
+                           str(tmp_path / "adv"), str(tmp_path / "gains"), str(tmp_path / "long"),
+                           str(tmp_path / "pair"), "--out", str(tmp_path / "cmp")],
                           capture_output=True, text=True, check=True)  # fmt: skip
     rows = {r["method"]: r for r in json.loads(proc.stdout.strip().splitlines()[-1])}
     gains = "cpg_actor_critic (advantage actor) (exploring in the gains)"
     long = "cpg_actor_critic (20 s episodes after the first walk)"
-    assert set(rows) == {"cpg_actor_critic", "cpg_actor_critic (advantage actor)", gains, long}
+    pair = f"{gains} (pair baseline)"
+    assert set(rows) == {
+        "cpg_actor_critic",
+        "cpg_actor_critic (advantage actor)",
+        gains,
+        long,
+        pair,
+    }
+    assert rows[pair]["episodes_to_walk_median"] == 5
     assert rows[long]["episodes_to_walk_median"] == 3
     assert rows["cpg_actor_critic (advantage actor)"]["episodes_to_walk_median"] == 2
     assert rows[gains]["episodes_to_walk_median"] == 1

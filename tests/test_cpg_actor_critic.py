@@ -96,6 +96,11 @@ def strip(history):
     return [{k: v for k, v in m.items() if k != "wall_s"} for m in history]
 
 
+# exploring in the gains in mirrored pairs (algo=advantage_gains's structure)
+MIRRORED_GAINS = {"actor_signal": "advantage", "exploration": "gains", "rollout_batch": 2,
+                  "episodes_per_update": 2, "noise_antithetic": True}  # fmt: skip
+
+
 @pytest.mark.parametrize(
     "name,kw",
     [
@@ -104,16 +109,8 @@ def strip(history):
         ("cpg_nac", {"nac_critic": "compatible", "nac_window": 9}),
         ("cpg_actor_critic", {"actor_signal": "advantage", "step_after_walk": 0.3}),
         ("cpg_actor_critic", {"actor_signal": "advantage", "exploration": "gains"}),
-        (
-            "cpg_actor_critic",
-            {
-                "actor_signal": "advantage",
-                "exploration": "gains",
-                "rollout_batch": 2,
-                "episodes_per_update": 2,
-                "noise_antithetic": True,
-            },
-        ),  # fmt: skip
+        ("cpg_actor_critic", MIRRORED_GAINS),
+        ("cpg_actor_critic", {**MIRRORED_GAINS, "baseline": "pair"}),
     ],
 )
 def test_resume_reproduces_the_uninterrupted_run(name, kw):
@@ -621,3 +618,48 @@ def test_the_gain_exploration_score_is_delta_over_sigma_squared():
     with pytest.raises(ValueError, match="W_act"):
         build(VirtualEnvConfig(), CPGConfig(), ActorConfig(learn_w_act=True), CriticConfig(),
               AlgoConfig(actor_signal="advantage", exploration="gains"), seed=0)  # fmt: skip
+
+
+def test_the_pair_baseline_steps_by_the_pairs_return_difference():
+    """algo.baseline=pair: a mirrored pair (a + delta, a - delta) gives the gains the
+    gradient -mean_t (G+_t - G-_t) delta / sigma^2 / k, G_t the discounted n-step reward
+    sum (an untrained critic is 0: no bootstrap), the shorter (fallen) episode's G zero
+    past its end and the mean over the longer; a pair that is not mirrored, and the
+    combinations without mirrored gain noise, are refused."""
+    from cpgrl.algos.cpg_actor_critic import pair_backward
+
+    algo = AlgoConfig(actor_signal="advantage", exploration="gains", noise_sigma=0.3, nstep=4,
+                      noise_antithetic=True, rollout_batch=2, episodes_per_update=2,
+                      baseline="pair")  # fmt: skip
+    state = build(VirtualEnvConfig(backend="native", episode_s=0.3), CPGConfig(),
+                  ActorConfig(preset="taga"), CriticConfig(), algo, seed=1)  # fmt: skip
+    state.noise.restart()
+    tds = state.env.fast_rollout(exploration_policy(state.actor, state.noise), 10, until="all")
+    plus, minus = tds[0], tds[1][:6].clone()
+    minus["next", "terminated"][-1] = True  # as if it fell at its 6th step
+    delta = plus[0]["gain_noise"]
+
+    def g(td):  # sum_{k<4} gamma^k r_{t+k}, cut at the end
+        r = td["next", "reward"].double().reshape(-1).tolist()
+        return [sum(algo.gamma**k * r[t + k] for k in range(4) if t + k < len(r))
+                for t in range(len(r))]  # fmt: skip
+
+    gp, gm = g(plus), g(minus) + [0.0] * 4
+    d_mean = sum(a - b for a, b in zip(gp, gm)) / 10
+    state.pending = [(plus, None), (minus, None)]
+    state.actor.gains.grad = None
+    size = pair_backward(state, algo, k=2)
+    want = -d_mean * delta / 0.3**2 / 2
+    torch.testing.assert_close(state.actor.gains.grad, want.float(), rtol=1e-4, atol=1e-6)
+    assert size == pytest.approx(sum(abs(a - b) for a, b in zip(gp, gm)) / 10 / 2, rel=1e-5)
+    state.pending = [(plus, None), (plus, None)]
+    with pytest.raises(RuntimeError, match="-delta"):
+        pair_backward(state, algo, k=2)
+    for bad in ({"noise_antithetic": False}, {"exploration": "action"}, {"actor_signal": "dq_du"}):
+        with pytest.raises(ValueError, match="algo.baseline=pair"):
+            AlgoConfig(**{**MIRRORED_GAINS, "baseline": "pair", **bad})
+    state2, algo2 = small_run(4, **MIRRORED_GAINS, baseline="pair")
+    g0 = state2.actor.gains.detach().clone()
+    out = train(state2, algo2)  # the whole loop: one step per pair, |A| on the pair's last
+    assert [("advantage_mean" in m) for m in out["history"]] == [False, True, False, True]
+    assert not torch.equal(state2.actor.gains.detach(), g0)

@@ -25,6 +25,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import nn
+from torch.nn import functional as F
 from torchrl.objectives import LossModule
 
 from cpgrl.algos.critics import Critic, CriticConfig, make_critic
@@ -103,6 +104,16 @@ class AlgoConfig:
             return the critic trains on, minus the critic's value of the state at the
             actor's own action, times the score of the executed exploration; it uses the
             critic only as a baseline and a bootstrap, not its action dependence).
+        baseline: what ``actor_signal=advantage`` subtracts from the n-step return
+            ``G_t``: ``"critic"`` (``V(S_t)``, the critic at the actor's own action) or
+            ``"pair"`` (exploring in the gains with mirrored pairs only: the mean of the
+            pair's two returns at the same step, ``(G_t(a + delta) + G_t(a - delta)) / 2``,
+            zero past a fallen episode's end). The pair's mean is even in ``delta``, so it
+            is a zero-mean baseline for the score ``delta / sigma^2``, which ``V(S_t)`` is
+            not (the state ``S_t`` the perturbed gains led to depends on ``delta``). Each
+            pair then gives the step ``mean_t (G_t^+ - G_t^-) delta / sigma^2`` (the mean
+            over the longer episode), with both returns computed by the critic as it is
+            after the batch's passes: the critic enters only through the bootstraps.
         critic_warmup: episodes of critic learning before the actor moves.
         episodes_per_update: average the actor gradient over this many episodes (each
             with the critic as it was after that episode) before one optimiser step.
@@ -159,6 +170,7 @@ class AlgoConfig:
     grad_normalize: str = "mean"
     grad_at: str = "executed"
     actor_signal: str = "dq_du"
+    baseline: str = "critic"
     critic_warmup: int = 0
     episodes_per_update: int = 1
     rollout_batch: int = 1
@@ -197,6 +209,13 @@ class AlgoConfig:
         check_choice("algo.grad_at", self.grad_at, ("executed", "policy"))
         check_choice("algo.actor_signal", self.actor_signal, ("dq_du", "advantage"))
         check_choice("algo.exploration", self.exploration, ("action", "gains"))
+        check_choice("algo.baseline", self.baseline, ("critic", "pair"))
+        if self.baseline == "pair" and not (self.actor_signal == "advantage" and
+                                            self.exploration == "gains" and
+                                            self.noise_antithetic):  # fmt: skip
+            raise ValueError("algo.baseline=pair is the mean return of a mirrored pair of gain "
+                             "perturbations: it needs algo.actor_signal=advantage, "
+                             "algo.exploration=gains and algo.noise_antithetic=true")  # fmt: skip
         if self.exploration == "gains" and self.noise_corr > 0:
             raise ValueError("algo.exploration=gains holds its noise for the whole episode: "
                              "algo.noise_corr applies to the action noise only; set "
@@ -454,7 +473,34 @@ def nstep_advantage(critic: Critic, td: TensorDictBase, bootstrap: TensorDictBas
     ])  # fmt: skip
     td["advantage"] = (g - v).float()
     td["value"] = v.float()
+    td["return"] = g.float()
     return td
+
+
+def pair_backward(state: TrainState, algo: AlgoConfig, k: int) -> float:
+    """``algo.baseline=pair``: the actor gradient of a batch's mirrored pairs, accumulated
+    (``/ k``, as each episode's loss is). ``state.pending`` holds the batch's ``(td,
+    bootstrap)`` in rollout order (rollout ``j + m`` ran ``-delta_j``); the returns ``G_t``
+    of both are taken with the critic as it is now, after the batch's passes, and the
+    shorter (fallen) episode's are zero past its end. Per pair: the loss ``-mean_t (G^+_t -
+    G^-_t) (a . delta) / sigma^2 / k``, the two episodes' advantage losses with
+    ``A_t = +-(G^+_t - G^-_t) / 2``. Returns the mean ``|A_t|`` over the pairs."""
+    pend, sigma2 = state.pending, max(state.noise.sigma, 1e-12) ** 2
+    m = len(pend) // 2
+    sizes = []
+    for (tp, bp), (tm, bm) in zip(pend[:m], pend[m:]):
+        delta = tp[0]["gain_noise"]
+        if not torch.equal(tm[0]["gain_noise"], -delta):
+            raise RuntimeError("algo.baseline=pair: rollouts j and j + m of a batch must run "
+                               "+delta and -delta (GainNoise with antithetic=True)")  # fmt: skip
+        gp = nstep_advantage(state.critic, tp, bp, algo.gamma, algo.nstep)["return"]
+        gm = nstep_advantage(state.critic, tm, bm, algo.gamma, algo.nstep)["return"]
+        n = max(len(gp), len(gm))
+        d = F.pad(gp, (0, n - len(gp))) - F.pad(gm, (0, n - len(gm)))
+        dot = (state.actor.gains * delta.detach()).sum()
+        (-d.mean() * dot / sigma2 / k).backward()
+        sizes.append(float(d.abs().mean()) / 2)
+    return sum(sizes) / len(sizes)
 
 
 @dataclass
@@ -478,6 +524,9 @@ class TrainState:
     fisher: torch.Tensor | None = None  # cpg_nac: sum of E[J^T J] over the update's episodes
     scores: list = dataclasses.field(default_factory=list)  # compatible: [(psi_ep, R_ep)]
     step_scale: float = 1.0  # algo.step_after_walk once the first walk test passed
+    # algo.baseline=pair: the batch's (td, bootstrap) so far (empty between batches, where
+    # checkpoints are taken: not saved)
+    pending: list = dataclasses.field(default_factory=list)
 
     def state_dict(self) -> dict:
         return {
@@ -627,6 +676,7 @@ def train(
         # --- phase 1: roll out episodes with the actor fixed, plus exploration noise
         # (env.fast_rollout: torchrl's env.rollout to the bit, without its per-step cost)
         state.noise.restart()  # each episode's (batch's) noise starts afresh
+        state.pending = []
         with torch.no_grad():
             if n_batch == 1:
                 episodes = [env.fast_rollout(policy, max_steps)]
@@ -740,14 +790,20 @@ def _learn(state: TrainState, algo: AlgoConfig, loss_fn: CPGActorLoss, policy, t
         compatible = algo.name == "cpg_nac" and algo.nac_critic == "compatible"
         if algo.actor_signal == "advantage":  # with the critic as it is after its pass
             nstep_advantage(critic, td, bootstrap, algo.gamma, algo.nstep)
-        losses = loss_fn(td)
-        if compatible:  # the episode's compatible features and return, for the regression
-            state.scores.append(
-                (score(actor, td, state.noise.sigma), float(td["next", "reward"].sum()))
-            )
-            del state.scores[: -max(algo.nac_window, k)]
+        if algo.baseline == "pair":  # the pairs' step once the batch's critic passes are done
+            state.pending.append((td, bootstrap))
+            losses = {"q_mean": td["value"].mean()}
+            if len(state.pending) == algo.rollout_batch:
+                losses["advantage_mean"] = pair_backward(state, algo, k)
         else:
-            (losses["loss_actor"] / k).backward()  # gradients accumulate over k episodes
+            losses = loss_fn(td)
+            if compatible:  # the episode's compatible features and return, for the regression
+                state.scores.append(
+                    (score(actor, td, state.noise.sigma), float(td["next", "reward"].sum()))
+                )
+                del state.scores[: -max(algo.nac_window, k)]
+            else:
+                (losses["loss_actor"] / k).backward()  # gradients accumulate over k episodes
         if algo.name == "cpg_nac":
             f = fisher(actor, td) / k
             state.fisher = f if state.fisher is None else state.fisher + f

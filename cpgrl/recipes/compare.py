@@ -55,6 +55,8 @@ def label(summary: dict, run: Path | None = None) -> str:
             method = f"{method} (advantage actor)"  # the likelihood-ratio variant
         if OmegaConf.select(cfg, "algo.exploration", default="action") == "gains":
             method = f"{method} (exploring in the gains)"
+        if OmegaConf.select(cfg, "algo.baseline", default="critic") == "pair":
+            method = f"{method} (pair baseline)"
         long_s = float(OmegaConf.select(cfg, "algo.episode_s_after_walk", default=0.0) or 0.0)
         if long_s > 0:
             method = f"{method} ({long_s:g} s episodes after the first walk)"
