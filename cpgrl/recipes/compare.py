@@ -205,8 +205,11 @@ def curves(runs: list[dict], path: Path) -> None:
         ax.set_ylim(-0.02, 1.02)
     axes[3].set_ylabel("episode return (running mean), median and IQR")
     axes[3].set_title("the paper's reward at 30 ms steps only", fontsize=9)
-    axes[0].legend(fontsize=8, loc="lower right")
-    fig.tight_layout()
+    # below the panels, where a long method name cannot cover a curve or an axis
+    handles, labels = axes[0].get_legend_handles_labels()
+    rows = -(-len(labels) // 3)
+    fig.legend(handles, labels, fontsize=8, loc="lower center", ncol=min(3, len(labels)))
+    fig.tight_layout(rect=(0, 0.05 * rows + 0.02, 1, 1))
     fig.savefig(path, dpi=100)
     plt.close(fig)
 
