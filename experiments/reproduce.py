@@ -46,17 +46,27 @@ STEPS: dict[str, tuple[str, list[str]]] = {
         "experiments/summarize.py {out}/cpg_actor_critic --json {out}/cpg_actor_critic.json",
         "experiments/summarize.py {out}/cpg_nac --json {out}/cpg_nac.json",
     ]),
-    "advantage": ("docs/learning.md (the likelihood-ratio actor, algo=advantage and algo=advantage_gains, ten seeds; 20 s episodes after the first walk, six)", [
+    "advantage": ("docs/learning.md (the likelihood-ratio actor, algo=advantage and algo=advantage_gains, ten seeds; 20 s episodes after the first walk, six; the pair baseline, ten and ten)", [
         "experiments/train.py -m experiment=learning_ten_seeds algo=advantage hydra.sweep.dir={out}/advantage",
         "experiments/train.py -m experiment=learning_ten_seeds algo=advantage_gains hydra.sweep.dir={out}/advantage_gains",
         "experiments/train.py -m experiment=learning_ten_seeds algo=advantage_gains algo.stop_on_walk=true "
         "\"hydra.sweeper.params.seed='10,11,12,13,14,15,16,17,18,19'\" hydra.sweep.dir={out}/advantage_gains_seeds10_19",
         "experiments/train.py -m experiment=learning_ten_seeds algo=advantage_gains algo.episode_s_after_walk=20 "
         "\"hydra.sweeper.params.seed='4,6,7,2,5,8'\" hydra.sweep.dir={out}/advantage_gains_long20",
+        "experiments/train.py -m experiment=learning_ten_seeds algo=advantage_pair "
+        "hydra.sweep.dir={out}/advantage_pair",
+        "experiments/train.py -m experiment=learning_ten_seeds algo=advantage_pair "
+        "\"hydra.sweeper.params.seed='10,11,12,13,14,15,16,17,18,19'\" "
+        "hydra.sweep.dir={out}/advantage_pair_seeds10_19",
+        "experiments/train.py -m experiment=learning_ten_seeds algo=advantage_pair "
+        "algo.nstep=170 algo.stop_on_walk=true hydra.sweep.dir={out}/advantage_pair_nstep170",
         "experiments/summarize.py {out}/advantage --json {out}/advantage.json",
         "experiments/summarize.py {out}/advantage_gains --json {out}/advantage_gains.json",
         "experiments/summarize.py {out}/advantage_gains_seeds10_19 --json {out}/advantage_gains_seeds10_19.json",
         "experiments/summarize.py {out}/advantage_gains_long20 --json {out}/advantage_gains_long20.json",
+        "experiments/summarize.py {out}/advantage_pair --json {out}/advantage_pair.json",
+        "experiments/summarize.py {out}/advantage_pair_seeds10_19 --json {out}/advantage_pair_seeds10_19.json",
+        "experiments/summarize.py {out}/advantage_pair_nstep170 --json {out}/advantage_pair_nstep170.json",
     ]),
     "cmaes": ("docs/learning.md (the CMA-ES yardstick, both backends)", [
         "experiments/train_cmaes.py -m experiment=cmaes_ten_seeds hydra.sweep.dir={out}/native",
