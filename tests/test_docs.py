@@ -40,7 +40,7 @@ def test_the_module_list_is_the_package():
                if p.name != "__init__.py" or p.parent.name == "cpgrl"}  # fmt: skip
     assert package - listed == set(), "modules missing from docs/architecture.md"
     assert {p for p in listed if not (ROOT / p).is_file()} == set(), "listed but absent"
-    lengths = {p: int(n) for p, n in re.findall(r"^\| `([\w/]+\.py)` \| (\d+) \|", text, re.M)}
-    stale = {p: (n, len((ROOT / p).read_text().splitlines())) for p, n in lengths.items()
-             if n != len((ROOT / p).read_text().splitlines())}  # fmt: skip
+    lengths = {p: (int(n), len((ROOT / p).read_text().splitlines()))
+               for p, n in re.findall(r"^\| `([\w/]+\.py)` \| (\d+) \|", text, re.M)}  # fmt: skip
+    stale = {p: nn for p, nn in lengths.items() if nn[0] != nn[1]}
     assert stale == {}, f"docs/architecture.md's lengths (listed, wc -l): {stale}"

@@ -119,17 +119,9 @@ def aggregate(runs: list[dict]) -> dict:
 
 
 def _ranks(x: np.ndarray) -> np.ndarray:
-    """Ranks from 1, ties given their mean rank."""
-    order = np.argsort(x, kind="stable")
-    r = np.empty(len(x))
-    i = 0
-    while i < len(x):
-        j = i
-        while j + 1 < len(x) and x[order[j + 1]] == x[order[i]]:
-            j += 1
-        r[order[i : j + 1]] = (i + j) / 2 + 1
-        i = j + 1
-    return r
+    """Ranks from 1, ties given their mean rank (a value's last rank, minus half its ties)."""
+    _, inv, counts = np.unique(x, return_inverse=True, return_counts=True)
+    return (np.cumsum(counts) - (counts - 1) / 2)[inv]
 
 
 def rank_test(a: list, b: list, n_perm: int = 200_000, seed: int = 0) -> dict:
