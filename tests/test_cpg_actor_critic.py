@@ -17,6 +17,7 @@ from cpgrl.algos.cpg_actor_critic import (
     exploration_policy,
     fisher,
     natural_step,
+    result_score,
     score,
     train,
 )
@@ -230,7 +231,25 @@ def test_a_critic_of_another_kind_slots_into_the_loss():
     torch.testing.assert_close(grad, want)
 
 
-def test_the_result_is_tracked_and_the_run_ends_when_it_settles():
+def test_result_rank_orders_by_the_weaker_push_then_the_sum():
+    """Hand-ranked controllers: +100/-40 (sum 140, weaker 40), +60/-60 (120, 60),
+    +80/-60 (140, 60), and one that fell after 4 s. ``sum`` keeps +100/-40 over +60/-60
+    (140 > 120) and ties +100/-40 with +80/-60 on the pushes, the distance deciding;
+    ``weaker`` puts both +-60 controllers first; any walker beats the faller."""
+    a, b, c = (100.0, 40.0, 9.0), (60.0, 60.0, 8.0), (80.0, 60.0, 7.0)
+    fell = (False, 0.0, 0.0, 4.0)
+    for rank, order in (("sum", [a, c, b]), ("weaker", [c, b, a])):
+        keys = {x: tuple(result_score(True, *x, rank)) for x in (a, b, c)}
+        assert sorted(keys, key=keys.get, reverse=True) == order
+        assert min(keys.values()) > tuple(result_score(*fell, rank))
+    assert result_score(True, 100.0, 40.0, 9.0) == [1, 140.0, 9.0]
+    assert result_score(True, 100.0, 40.0, 9.0, "weaker") == [1, 40.0, 140.0, 9.0]
+    with pytest.raises(ValueError, match="algo.result_rank"):
+        AlgoConfig(result_rank="min")
+
+
+@pytest.mark.parametrize("rank", ["sum", "weaker"])
+def test_the_result_is_tracked_and_the_run_ends_when_it_settles(rank):
     """From Taga's gains the first walk test passes: that controller is ranked by the
     pushes and becomes the result; three more passing tests that do not beat it settle
     it, and the run stops there."""
@@ -238,7 +257,7 @@ def test_the_result_is_tracked_and_the_run_ends_when_it_settles():
     from cpgrl.gait import WalkCriterion
 
     algo = AlgoConfig(episodes=200, eval_every=2, eval_min_gap=10**6, result_every=1000,
-                      settle_after=3, noise_sigma=0.05, actor_lr=1e-4)  # fmt: skip
+                      settle_after=3, noise_sigma=0.05, actor_lr=1e-4, result_rank=rank)  # fmt: skip
     state = build(VirtualEnvConfig(episode_s=0.5, backend="native"), CPGConfig(),
                   ActorConfig(preset="taga"), CriticConfig(), algo, seed=0)  # fmt: skip
     crit = WalkCriterion(duration_s=4.0, window_s=2.0, min_touchdowns=1)
@@ -247,6 +266,9 @@ def test_the_result_is_tracked_and_the_run_ends_when_it_settles():
     assert out["episodes_to_walk"] == 1
     res = out["result"]
     assert res["episode"] == 1 and res["score"][0] == 1
+    ev = res["evaluation"]
+    fwd, back = ev["largest_push_forward_ns"] or 0.0, ev["largest_push_backward_ns"] or 0.0
+    assert res["score"] == result_score(True, fwd, back, res["score"][-1], rank)
     assert res["evaluation"]["walks"] and res["gains"] == state.first_walk_gains
     # then a test every 2 episodes (after episodes 2, 4, 6) holds it
     assert out["settled"]["episode"] == 6 and out["settled"]["result_episode"] == 1

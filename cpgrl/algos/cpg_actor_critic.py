@@ -130,6 +130,10 @@ class AlgoConfig:
             many episodes: the run's *result* is the best controller so far by the walk
             test, then the pushes it survives (the largest each way, summed), then the
             walk test's distance; ties keep the earlier.
+        result_rank: how the pushes rank walking controllers: ``sum`` (the largest
+            survived forward plus backward) or ``weaker`` (the smaller of the two first,
+            then the sum: a controller that survives +-60 N s beats one that survives
+            +100 / -20). Only which controller is kept changes, never the learning.
         settle_after: a walking result that has held (not been beaten) for this many walk
             tests in a row is *settled*: the run records the episode and that result.
         stop_when_settled: end training there (False: run the whole budget; the settled
@@ -181,6 +185,7 @@ class AlgoConfig:
     eval_every: int = 10
     eval_min_gap: int = 10
     result_every: int = 100
+    result_rank: str = "sum"
     settle_after: int = 20
     stop_when_settled: bool = True
     stop_on_walk: bool = False
@@ -236,6 +241,7 @@ class AlgoConfig:
         check_int("algo.eval_every", self.eval_every, 1)
         check_int("algo.eval_min_gap", self.eval_min_gap, 0)
         check_int("algo.result_every", self.result_every, 1)
+        check_choice("algo.result_rank", self.result_rank, ("sum", "weaker"))
         check_int("algo.settle_after", self.settle_after, 1)
         check_int("algo.checkpoint_every", self.checkpoint_every, 1)
         if self.noise_antithetic and (self.rollout_batch < 2 or self.rollout_batch % 2):
@@ -952,6 +958,17 @@ def _actor_copy(actor: FeedbackActor) -> dict:
     return {"gains": actor.gains.detach().clone(), "w_act": actor.w_act.detach().clone()}
 
 
+def result_score(
+    walks: bool, forward_ns: float, backward_ns: float, tie: float, rank: str = "sum"
+) -> list:
+    """The result's ranking key, compared as a tuple (higher is better): whether the
+    controller walks, then the pushes it survives (``rank="sum"``: forward + backward;
+    ``"weaker"``: the smaller of the two, then the sum), then ``tie`` (the walk test's
+    distance for a walking controller, the time survived for one that fell)."""
+    pushes = [min(forward_ns, backward_ns)] if rank == "weaker" else []
+    return [int(walks), *pushes, forward_ns + backward_ns, tie]
+
+
 def _track_result(state, algo, ev, first, ep, criterion, protocol, m) -> None:
     """Keep the run's result: the best controller by the walk test, then the pushes it
     survives, then the walk test's distance (ties keep the earlier); count how long a
@@ -969,11 +986,11 @@ def _track_result(state, algo, ev, first, ep, criterion, protocol, m) -> None:
                                    protocol, criterion)  # fmt: skip
         fwd = full["largest_push_forward_ns"] or 0.0
         back = full["largest_push_backward_ns"] or 0.0
-        score = [1, fwd + back, ev["distance_m"]]
+        score = result_score(True, fwd, back, ev["distance_m"], algo.result_rank)
         m.update(eval_push_forward_ns=fwd, eval_push_backward_ns=back)
         evaluation = full
     else:
-        score = [0, 0.0, ev["time_survived_s"]]
+        score = result_score(False, 0.0, 0.0, ev["time_survived_s"], algo.result_rank)
         evaluation = None
     if res is None or tuple(score) > tuple(res["score"]):
         state.result = {"episode": ep + 1, "score": score, "actor": _actor_copy(state.actor),
