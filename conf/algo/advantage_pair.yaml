@@ -3,6 +3,8 @@
 # a - delta) steps the gains by mean_t (G_t^+ - G_t^-) delta / sigma^2, G_t the 40-step
 # return the critic bootstraps; the pair's mean is even in delta, a zero-mean baseline,
 # which the critic's V(S_t) is not. Measured in docs/learning.md ("A zero-mean baseline").
+# Its result (the controller a run returns) is ranked by the weaker of the two push
+# directions first (result_rank=weaker; only which controller is kept changes).
 #   python experiments/train.py algo=advantage_pair
 name: cpg_actor_critic
 episodes: 3000
@@ -16,3 +18,4 @@ noise_antithetic: true
 nstep: 40
 actor_lr: 0.4
 step_after_walk: 0.1
+result_rank: weaker
