@@ -128,8 +128,8 @@ class AlgoConfig:
         result_every: a controller that passes the walk test is also put through the push
             protocol (``cpgrl.evaluate``) at its first pass and then at most every this
             many episodes: the run's *result* is the best controller so far by the walk
-            test, then the pushes it survives (the largest each way, summed), then the
-            walk test's distance; ties keep the earlier.
+            test, then the pushes it survives (the largest each way, ranked as
+            ``result_rank`` says), then the walk test's distance; ties keep the earlier.
         result_rank: how the pushes rank walking controllers: ``sum`` (the largest
             survived forward plus backward) or ``weaker`` (the smaller of the two first,
             then the sum: a controller that survives +-60 N s beats one that survives
