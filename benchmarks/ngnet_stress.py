@@ -18,6 +18,7 @@ import argparse
 import json
 import math
 import time
+from pathlib import Path
 
 import torch
 
@@ -151,6 +152,7 @@ def main() -> None:
             "worst_relative_drift_after_1000"],
     }  # fmt: skip
     text = json.dumps(result)
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     with open(args.out, "w") as f:
         f.write(json.dumps(result, indent=2))
     print(text)

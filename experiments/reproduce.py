@@ -39,10 +39,12 @@ STEPS: dict[str, tuple[str, list[str]]] = {
         "experiments/walk.py actor=zero duration_s=20 hydra.run.dir={out}/zero",
         "experiments/walk.py actor=zero duration_s=20 env.backend=native hydra.run.dir={out}/zero_native",
     ]),
-    "learning": ("docs/learning.md (ten seeds of cpg_actor_critic, five of cpg_nac)", [
+    "physics": ("docs/physics.md (the physics step and the control interval)", [
+        "benchmarks/measure_physics.py",
+    ]),
+    "learning": ("docs/learning.md (ten seeds of cpg_actor_critic, ten of cpg_nac)", [
         "experiments/train.py -m experiment=learning_ten_seeds hydra.sweep.dir={out}/cpg_actor_critic",
-        "experiments/train.py -m experiment=learning_ten_seeds algo=cpg_nac "
-        "\"hydra.sweeper.params.seed='0,1,2,3,4'\" hydra.sweep.dir={out}/cpg_nac",
+        "experiments/train.py -m experiment=learning_ten_seeds algo=cpg_nac hydra.sweep.dir={out}/cpg_nac",
         "experiments/summarize.py {out}/cpg_actor_critic --json {out}/cpg_actor_critic.json",
         "experiments/summarize.py {out}/cpg_nac --json {out}/cpg_nac.json",
     ]),
@@ -83,10 +85,14 @@ STEPS: dict[str, tuple[str, list[str]]] = {
         "\"hydra.sweeper.params.seed='0,1,2,3,4'\" hydra.sweep.dir={out}/bullet",
         "experiments/summarize.py {out}/bullet --json {out}/bullet.json",
     ]),
-    "w_act": ("docs/learning.md (learning the CPG's own weights)", [
+    "w_act": ("docs/learning.md (learning the CPG's own weights: free, and its couplings only)", [
         "experiments/train.py -m experiment=learning_ten_seeds actor.learn_w_act=true "
         "algo.stop_when_settled=true \"hydra.sweeper.params.seed='0,1,2,3,4'\" hydra.sweep.dir={out}/from_zero",
         "experiments/summarize.py {out}/from_zero --json {out}/from_zero.json",
+        "experiments/train.py -m experiment=learning_ten_seeds actor.learn_w_act=true "
+        "actor.w_act_entries=couplings actor.w_act_bound=0.5 algo.w_act_lr_scale=0.1 "
+        "algo.stop_when_settled=true \"hydra.sweeper.params.seed='0,1,2,3,4'\" hydra.sweep.dir={out}/couplings",
+        "experiments/summarize.py {out}/couplings --json {out}/couplings.json",
     ]),
     "robustness": ("docs/robustness.md (Taga's gains, a CMA-ES and two learned results)", [
         "experiments/robustness.py actor.preset=taga hydra.run.dir={out}/taga",
@@ -111,6 +117,10 @@ STEPS: dict[str, tuple[str, list[str]]] = {
         "experiments/train_ppo.py -m experiment=ppo_settings_sweep hydra.sweep.dir={out}/settings_sweep",
         "experiments/summarize.py {out}/virtual_paper_500k --json {out}/virtual_paper_500k.json",
         "experiments/summarize.py {out}/settings_sweep --json {out}/settings_sweep.json",
+        "experiments/summarize.py {out}/torque_paper --json {out}/torque_paper.json",
+        "experiments/summarize.py {out}/torque_locomotion --json {out}/torque_locomotion.json",
+        "experiments/summarize.py {out}/cpg_paper --json {out}/cpg_paper.json",
+        "experiments/summarize.py {out}/cpg_paper_500k --json {out}/cpg_paper_500k.json",
     ]),
     "compare": ("docs/results.md (the table and the curves)", [
         "experiments/train.py -m experiment=learning_ten_seeds algo.stop_on_walk=true "
@@ -118,12 +128,41 @@ STEPS: dict[str, tuple[str, list[str]]] = {
         "experiments/compare.py {out}/cac_stop_on_walk reproduce/advantage/advantage reproduce/cmaes/native "
         "reproduce/ppo/cpg_paper reproduce/ppo/cpg_paper_500k reproduce/ppo/virtual_paper_500k "
         "reproduce/ppo/torque_paper reproduce/ppo/torque_locomotion --out {out}",
+        "experiments/compare.py reproduce/advantage/advantage_gains reproduce/cmaes/native "
+        "--out {out}/advantage_gains",
+        "experiments/compare.py reproduce/advantage/advantage_pair reproduce/cmaes/native "
+        "--out {out}/advantage_pair",
+        # the rank tests of first walks the docs quote (U and p)
+        "experiments/summarize.py reproduce/advantage/advantage_gains --versus reproduce/cmaes/native",
+        "experiments/summarize.py reproduce/advantage/advantage_gains_seeds10_19 "
+        "--versus reproduce/cmaes/native_seeds10_19",
+        "experiments/summarize.py reproduce/advantage/advantage_gains reproduce/advantage/advantage_gains_seeds10_19 "
+        "--versus reproduce/cmaes/native reproduce/cmaes/native_seeds10_19",
+        "experiments/summarize.py reproduce/advantage/advantage_pair --versus reproduce/cmaes/native",
+        "experiments/summarize.py reproduce/advantage/advantage_pair_seeds10_19 "
+        "--versus reproduce/cmaes/native_seeds10_19",
+        "experiments/summarize.py reproduce/advantage/advantage_pair reproduce/advantage/advantage_pair_seeds10_19 "
+        "--versus reproduce/cmaes/native reproduce/cmaes/native_seeds10_19",
+        "experiments/summarize.py reproduce/advantage/advantage_pair reproduce/advantage/advantage_pair_seeds10_19 "
+        "--versus reproduce/advantage/advantage_gains reproduce/advantage/advantage_gains_seeds10_19",
+        "experiments/summarize.py reproduce/backends/bullet --versus reproduce/learning/cpg_actor_critic/seed0 "
+        "reproduce/learning/cpg_actor_critic/seed1 reproduce/learning/cpg_actor_critic/seed2 "
+        "reproduce/learning/cpg_actor_critic/seed3 reproduce/learning/cpg_actor_critic/seed4",
     ]),
     "speed": ("docs/speed.md (throughput, both backends), docs/results.md (PPO throughput)", [
         "benchmarks/bench.py",
         "benchmarks/profile_episode.py --backend native",
         "benchmarks/profile_episode.py --backend bullet",
         "benchmarks/bench_ppo.py --batches 1 --envs 1 16",
+        "benchmarks/bench_ppo.py --batches 2 --envs 16 64 --intervals 5",
+        # CMA-ES to its first walk, quiet: one run at a time
+        "experiments/train_cmaes.py -m experiment=cmaes_ten_seeds hydra.launcher.n_jobs=1 "
+        "\"hydra.sweeper.params.seed='0,1,2,3,4'\" hydra.sweep.dir={out}/cmaes_quiet",
+        "experiments/summarize.py {out}/cmaes_quiet --json {out}/cmaes_quiet.json",
+    ]),
+    "reliability": ("docs/reliability.md (fault injection, the NGnet stress test)", [
+        "benchmarks/fault_injection.py --out {out}/fault_injection",
+        "benchmarks/ngnet_stress.py --out {out}/ngnet_stress.json",
     ]),
     "ngnet": ("docs/ngnet.md (accuracy, the critic in more dimensions)", [
         "benchmarks/bench_ngnet.py",
@@ -132,6 +171,7 @@ STEPS: dict[str, tuple[str, list[str]]] = {
     ]),
     "first_episodes": ("docs/learning.md (where the first episodes go)", [
         "benchmarks/gradient_quality.py --episodes 500",
+        "benchmarks/gradient_quality.py --signal advantage --lr 0.1 --episodes 500",
     ]),
 }  # fmt: skip
 
