@@ -185,6 +185,11 @@ def main() -> None:
         out[f"{name}_ratio"] = round(rate / raw, 4)
 
     put("api_floor", api_floor_rate(args.seconds))
+    # torch-heavy stages first: once the native kernel's parallel (OpenMP) pool has run,
+    # its spinning threads slow every later torch op of this process (docs/speed.md,
+    # "Threads"); measured after it, the body env read 70 steps/s instead of ~8,000
+    put("body_env_b1", env_rate(dt, 5, 1, args.seconds))
+    out.update(critic_rates(args.seconds))
     for b in (1, 8, 64, 256):
         put(f"physics_native_b{b}", physics_rate("native", b, args.seconds))
     for b in (1, 8):
@@ -192,8 +197,6 @@ def main() -> None:
     for backend in BACKENDS:
         for b in (1, 8) if backend == "bullet" else (1, 8, 64):
             put(f"virtual_feedback_{backend}_b{b}", feedback_rate(backend, b, args.seconds))
-    put("body_env_b1", env_rate(dt, 5, 1, args.seconds))
-    out.update(critic_rates(args.seconds))
     torch.set_num_threads(1)
     for backend in BACKENDS:
         out[f"episode_5s_{backend}_wall_s"] = round(episode_wall(backend), 4)
