@@ -6,8 +6,9 @@
     python experiments/reproduce.py --all --dry-run    # print the commands only
 
 Each step runs the commands the docs cite, in order, from the repository root, into
-``reproduce/<step>/`` (logs in ``reproduce/<step>.log``); its last stdout line (the
-recipes' JSON) is collected into ``reproduce/summary.json``. An interrupted reproduction
+``reproduce/<step>/`` (logs, stderr and then each command's stdout, in
+``reproduce/<step>.log``); its last stdout line (the recipes' JSON) is collected into
+``reproduce/summary.json``. An interrupted reproduction
 is continued by running the same command again: a step whose commands (as listed now)
 all succeeded is skipped, and so is each command of a cut step that succeeded; the
 training recipes run with ``resume=auto``, so a sweep cut part way resumes its cut runs,
@@ -222,6 +223,7 @@ def run_step(step: str, dry: bool, before: dict | None = None, force: bool = Fal
         (ROOT / OUT).mkdir(exist_ok=True)
         with open(ROOT / OUT / f"{step}.log", "a") as log:
             proc = subprocess.run(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=log, text=True)
+            log.write(f"--- stdout of {shown}\n{proc.stdout}")  # the tables a script prints
         lines = proc.stdout.strip().splitlines()
         results.append({"command": cmd[1:], "rc": proc.returncode,
                         "wall_s": round(time.perf_counter() - t0, 1),
