@@ -43,6 +43,11 @@ def closed_loop(ref, dt, n_substeps, seconds, u0=5.5):
     return max_deviation(traj["time"], vals, ref, 1.0), trajectory_metrics(traj), seconds / wall
 
 
+def num(x, spec: str) -> str:
+    """``x`` formatted, or ``n/a`` where the metric has no value (a run that fell)."""
+    return "n/a" if x is None else format(x, spec)
+
+
 def ok(m, u0):
     speed = SPEEDS[u0]
     return (
@@ -78,7 +83,8 @@ def main():
         ang = max(d[n] for n in Q[2:])
         print(
             f"| {dt * 1e3:g} ms | {d['hip_x'] * 1e3:.2f} | {ang * 1e3:.1f} | {not m['fell']} | "
-            f"{m['mean_speed_mps']:.4f} | {m['stride_period_s']:.4f} | {m['stride_length_m']:.4f} | {rate:.1f} |"
+            f"{num(m['mean_speed_mps'], '.4f')} | {num(m['stride_period_s'], '.4f')} | "
+            f"{num(m['stride_length_m'], '.4f')} | {rate:.1f} |"
         )
     print()
     intervals = [1, 10, 20, 30, 40] if args.quick else [1, 5, 10, 15, 20, 25, 30, 35, 40, 50]
@@ -93,8 +99,9 @@ def main():
             ang = max(d[n] for n in Q[2:])
             print(
                 f"| {ms} ms | {d['hip_x'] * 1e3:.1f} | {ang * 1e3:.0f} | {u0} | {m['walks']} | "
-                f"{m['mean_speed_mps']:.4f} | {m['stride_period_s']:.4f} | {m['stride_length_m']:.4f} | "
-                f"{m['hip_height_min_m']:.3f}-{m['hip_height_max_m']:.3f} | {ok(m, u0)} |"
+                f"{num(m['mean_speed_mps'], '.4f')} | {num(m['stride_period_s'], '.4f')} | "
+                f"{num(m['stride_length_m'], '.4f')} | "
+                f"{num(m['hip_height_min_m'], '.3f')}-{num(m['hip_height_max_m'], '.3f')} | {ok(m, u0)} |"
             )
 
 
