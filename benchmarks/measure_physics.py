@@ -48,6 +48,11 @@ def num(x, spec: str) -> str:
     return "n/a" if x is None else format(x, spec)
 
 
+def hip_range(m) -> str:
+    lo, hi = m["hip_height_min_m"], m["hip_height_max_m"]
+    return "n/a" if lo is None or hi is None else f"{lo:.3f}-{hi:.3f}"
+
+
 def ok(m, u0):
     speed = SPEEDS[u0]
     return (
@@ -101,7 +106,7 @@ def main():
                 f"| {ms} ms | {d['hip_x'] * 1e3:.1f} | {ang * 1e3:.0f} | {u0} | {m['walks']} | "
                 f"{num(m['mean_speed_mps'], '.4f')} | {num(m['stride_period_s'], '.4f')} | "
                 f"{num(m['stride_length_m'], '.4f')} | "
-                f"{num(m['hip_height_min_m'], '.3f')}-{num(m['hip_height_max_m'], '.3f')} | {ok(m, u0)} |"
+                f"{hip_range(m)} | {ok(m, u0)} |"
             )
 
 
