@@ -185,9 +185,11 @@ def main() -> None:
         out[f"{name}_ratio"] = round(rate / raw, 4)
 
     put("api_floor", api_floor_rate(args.seconds))
-    # torch-heavy stages first: once the native kernel's parallel (OpenMP) pool has run,
-    # its spinning threads slow every later torch op of this process (docs/speed.md,
-    # "Threads"); measured after it, the body env read 70 steps/s instead of ~8,000
+    # the body env and the critic (torch at this process's threads) before the native
+    # kernel's parallel (OpenMP) pool first runs: its spinning threads then slow torch
+    # ops (docs/speed.md, "Threads"); measured after it, the body env read 70 steps/s
+    # where alone it reads ~8,000. Whether the later stages that run torch at the default
+    # threads (virtual_feedback_*, parallel) lose to it too is not measured
     put("body_env_b1", env_rate(dt, 5, 1, args.seconds))
     out.update(critic_rates(args.seconds))
     for b in (1, 8, 64, 256):

@@ -32,7 +32,9 @@ def open_loop(ref, dt, until=0.3):
     return replay_open_loop(ref, PhysicsConfig(dt=dt), until)
 
 
-def closed_loop(ref, dt, n_substeps, seconds, u0=5.5):
+def closed_loop(ref, dt, n_substeps, seconds, u0=5.5, window_s=None):
+    """Deviation over 1 s, the gait measures (over ``window_s``; default the walk
+    criterion's 10 s window, with its verdict) and sim s per wall s."""
     env = VirtualEnvConfig(physics=PhysicsConfig(dt=dt), n_substeps=n_substeps)
     t0 = time.perf_counter()
     traj = rollout_controller(
@@ -40,7 +42,8 @@ def closed_loop(ref, dt, n_substeps, seconds, u0=5.5):
     )
     wall = time.perf_counter() - t0
     vals = {"hip_x": traj["hip_pos"][:, 0], **{n: traj["theta"][:, i] for i, n in enumerate(Q[2:])}}
-    return max_deviation(traj["time"], vals, ref, 1.0), trajectory_metrics(traj), seconds / wall
+    metrics = trajectory_metrics(traj, window_s=window_s)
+    return max_deviation(traj["time"], vals, ref, 1.0), metrics, seconds / wall
 
 
 def num(x, spec: str) -> str:
@@ -84,7 +87,7 @@ def main():
     )
     print("|---|---|---|---|---|---|---|---|")
     for dt in dts:
-        d, m, rate = closed_loop(ref, dt, 1, 10.0)
+        d, m, rate = closed_loop(ref, dt, 1, 10.0, window_s=5.0)  # the 10 s run's second half
         ang = max(d[n] for n in Q[2:])
         print(
             f"| {dt * 1e3:g} ms | {d['hip_x'] * 1e3:.2f} | {ang * 1e3:.1f} | {not m['fell']} | "
