@@ -67,6 +67,26 @@ def ok(m, u0):
     )
 
 
+def open_loop_row(ref, dt) -> str:
+    """Table 1's row: the reference torques replayed open loop at physics step ``dt``."""
+    d = open_loop(ref, dt)
+    ang = max(d[n] for n in Q[2:])
+    return (
+        f"| {dt * 1e3:g} ms | {d['hip_x'] * 1e3:.2f} | {d['hip_z'] * 1e3:.2f} | {ang * 1e3:.1f} |"
+    )
+
+
+def interval_row(ref, ms, u0, seconds) -> str:
+    """Table 3's row: the feedback held for ``ms`` control steps of 1 ms, at ``u0``."""
+    d, m, _ = closed_loop(ref, 1e-3, ms, seconds, u0)
+    ang = max(d[n] for n in Q[2:])
+    return (
+        f"| {ms} ms | {d['hip_x'] * 1e3:.1f} | {ang * 1e3:.0f} | {u0} | {m['walks']} | "
+        f"{num(m['mean_speed_mps'], '.4f')} | {num(m['stride_period_s'], '.4f')} | "
+        f"{num(m['stride_length_m'], '.4f')} | {hip_range(m)} | {ok(m, u0)} |"
+    )
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="fewer settings, 10 s gaits")
@@ -76,11 +96,7 @@ def main():
     print("| physics dt | hip x (mm) | hip z (mm) | angles max (mrad) |")
     print("|---|---|---|---|")
     for dt in dts:
-        d = open_loop(ref, dt)
-        ang = max(d[n] for n in Q[2:])
-        print(
-            f"| {dt * 1e3:g} ms | {d['hip_x'] * 1e3:.2f} | {d['hip_z'] * 1e3:.2f} | {ang * 1e3:.1f} |"
-        )
+        print(open_loop_row(ref, dt))
     print()
     print(
         "| physics dt | hip x 0-1 s (mm) | angles 0-1 s (mrad) | 10 s: walks | speed | stride | length | sim s / wall s |"
@@ -103,14 +119,7 @@ def main():
     print("|---|---|---|---|---|---|---|---|---|---|")
     for ms in intervals:
         for u0 in (5.0, 5.5, 6.0):
-            d, m, _ = closed_loop(ref, 1e-3, ms, seconds, u0)
-            ang = max(d[n] for n in Q[2:])
-            print(
-                f"| {ms} ms | {d['hip_x'] * 1e3:.1f} | {ang * 1e3:.0f} | {u0} | {m['walks']} | "
-                f"{num(m['mean_speed_mps'], '.4f')} | {num(m['stride_period_s'], '.4f')} | "
-                f"{num(m['stride_length_m'], '.4f')} | "
-                f"{hip_range(m)} | {ok(m, u0)} |"
-            )
+            print(interval_row(ref, ms, u0, seconds))
 
 
 if __name__ == "__main__":
