@@ -24,8 +24,8 @@ from cpgrl.evaluate import rollout_controller, trajectory_metrics
 
 REF = Path(__file__).resolve().parents[1] / "tests" / "data" / "taga_reference_runR_3s.csv"
 Q = ["hip_x", "hip_z", "theta_thigh_r", "theta_thigh_l", "theta_shank_r", "theta_shank_l"]
-TARGET = {"speed": (1.32, 0.05), "period": (1.122, 0.05), "length": (1.48, 0.10)}
-SPEEDS = {5.0: 1.24, 5.5: 1.32, 6.0: 1.38}
+SPEEDS = {5.0: 1.24, 5.5: 1.32, 6.0: 1.38}  # the spec's speed per u0, held to within 5 %
+TARGET = {"stride_period_s": (1.122, 0.05), "stride_length_m": (1.48, 0.10)}  # at u0 = 5.5
 
 
 def open_loop(ref, dt, until=0.3):
@@ -57,13 +57,13 @@ def hip_range(m) -> str:
 
 
 def ok(m, u0):
-    speed = SPEEDS[u0]
-    return (
-        m["walks"]
-        and abs(m["mean_speed_mps"] / speed - 1) <= 0.05
-        and (u0 != 5.5 or abs(m["stride_period_s"] / 1.122 - 1) <= 0.05)
-        and (u0 != 5.5 or abs(m["stride_length_m"] / 1.48 - 1) <= 0.10)
-        and (u0 != 5.5 or (m["hip_height_min_m"] >= 0.98 and m["hip_height_max_m"] <= 1.07))
+    """Table 3's "holds": walks, the speed for ``u0``, and at 5.5 the stride and hip."""
+    if not m["walks"] or abs(m["mean_speed_mps"] / SPEEDS[u0] - 1) > 0.05:
+        return False
+    return u0 != 5.5 or (
+        all(abs(m[k] / ref - 1) <= tol for k, (ref, tol) in TARGET.items())
+        and m["hip_height_min_m"] >= 0.98
+        and m["hip_height_max_m"] <= 1.07
     )
 
 
@@ -73,6 +73,17 @@ def open_loop_row(ref, dt) -> str:
     ang = max(d[n] for n in Q[2:])
     return (
         f"| {dt * 1e3:g} ms | {d['hip_x'] * 1e3:.2f} | {d['hip_z'] * 1e3:.2f} | {ang * 1e3:.1f} |"
+    )
+
+
+def closed_loop_row(ref, dt) -> str:
+    """Table 2's row: feedback every physics step ``dt``, the 10 s run's second half."""
+    d, m, rate = closed_loop(ref, dt, 1, 10.0, window_s=5.0)
+    ang = max(d[n] for n in Q[2:])
+    return (
+        f"| {dt * 1e3:g} ms | {d['hip_x'] * 1e3:.2f} | {ang * 1e3:.1f} | {not m['fell']} | "
+        f"{num(m['mean_speed_mps'], '.4f')} | {num(m['stride_period_s'], '.4f')} | "
+        f"{num(m['stride_length_m'], '.4f')} | {rate:.1f} |"
     )
 
 
@@ -103,13 +114,7 @@ def main():
     )
     print("|---|---|---|---|---|---|---|---|")
     for dt in dts:
-        d, m, rate = closed_loop(ref, dt, 1, 10.0, window_s=5.0)  # the 10 s run's second half
-        ang = max(d[n] for n in Q[2:])
-        print(
-            f"| {dt * 1e3:g} ms | {d['hip_x'] * 1e3:.2f} | {ang * 1e3:.1f} | {not m['fell']} | "
-            f"{num(m['mean_speed_mps'], '.4f')} | {num(m['stride_period_s'], '.4f')} | "
-            f"{num(m['stride_length_m'], '.4f')} | {rate:.1f} |"
-        )
+        print(closed_loop_row(ref, dt))
     print()
     intervals = [1, 10, 20, 30, 40] if args.quick else [1, 5, 10, 15, 20, 25, 30, 35, 40, 50]
     seconds = 10.0 if args.quick else 20.0

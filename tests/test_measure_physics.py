@@ -21,16 +21,16 @@ SPEC.loader.exec_module(mp)
 DOC = (ROOT / "docs" / "physics.md").read_text().splitlines()
 
 
-def doc_table(header: str) -> dict[tuple[str, ...], str]:
+def doc_table(header: str, keys=(0,)) -> dict[tuple[str, ...], str]:
     """The rows of the docs table whose header starts with ``header``, keyed by the
-    cells that name the setting (the first, and for table 3 the u0 column too)."""
+    cells (column indices ``keys``) that name the setting."""
     i = next(i for i, line in enumerate(DOC) if line.startswith(header))
     rows = {}
     for line in DOC[i + 2 :]:
         if not line.startswith("|"):
             break
         cells = [c.strip() for c in line.strip("|").split("|")]
-        rows[(cells[0], cells[3]) if header.startswith("| control") else (cells[0],)] = line
+        rows[tuple(cells[k] for k in keys)] = line
     return rows
 
 
@@ -51,7 +51,7 @@ def test_open_loop_rows_match_the_docs(ref, dt):
     [(30, 5.5, "holds"), (40, 6.0, "walks, too fast"), (35, 5.5, "falls"), (50, 5.0, "falls")],
 )
 def test_interval_rows_match_the_docs(ref, ms, u0, verdict):
-    table = doc_table("| control interval |")
+    table = doc_table("| control interval |", keys=(0, 3))
     assert len(table) == 30
     row = mp.interval_row(ref, ms, u0, 20.0)
     assert row == table[(f"{ms} ms", str(u0))]
