@@ -111,7 +111,29 @@ def test_a_ppo_run_is_counted_from_its_batch_rows(tmp_path):
         4000,
     )
     assert r["sim_s_to_walk"] == 15.0
+    assert (r["wall_s"], r["sim_s"]) == (40.0, 20.0)  # the whole run: its last row's counts
     assert r["last_return"] == 4.5  # the last batch's mean episode return
+    # the same run had its walk test never passed: no time to a walk, the whole run's kept
+    rows = (run / "episodes.csv").read_text().replace("True", "False")
+    (run / "episodes.csv").write_text(rows)
+    r = read_run(run)
+    assert (r["episodes_to_walk"], r["wall_s_to_walk"], r["sim_s_to_walk"]) == (None, None, None)
+    assert (r["wall_s"], r["sim_s"]) == (40.0, 20.0)
+
+
+def test_a_run_that_never_walked_has_no_time_to_a_walk(tmp_path):
+    """An episode-row run: wall and simulated seconds to the walk are the sums up to it
+    (4 episodes of 0.5 s wall, 1 s simulated), None where it never walked; the whole
+    run's (6 episodes: 3.0 s, 6.0 s) either way, in the --json rows."""
+    from cpgrl.recipes.summarize import read_run
+
+    fake_run(tmp_path / "walked", walk_at=3)
+    fake_run(tmp_path / "never", walk_at=None)
+    walked, never = read_run(tmp_path / "walked"), read_run(tmp_path / "never")
+    assert (walked["wall_s_to_walk"], walked["sim_s_to_walk"]) == (2.0, 4.0)
+    assert never["episodes_to_walk"] is None
+    assert (never["wall_s_to_walk"], never["sim_s_to_walk"]) == (None, None)
+    assert (walked["wall_s"], walked["sim_s"]) == (never["wall_s"], never["sim_s"]) == (3.0, 6.0)
 
 
 def test_reproduce_lists_runnable_commands():

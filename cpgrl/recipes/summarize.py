@@ -11,7 +11,9 @@ push it survives each way, the walk tests passed over the run's last 500 episode
 episode at which the result settled (held for ``algo.settle_after`` walk tests: where a
 run with ``algo.stop_when_settled=true``, the default, ends).
 A run still in progress is read from its episodes.csv. Below the table: counts, medians
-and ranges; the last stdout line is the same aggregate as one JSON object.
+and ranges; the last stdout line is the same aggregate as one JSON object. ``--json``'s
+rows also carry each run's whole wall and simulated seconds (``wall_s``, ``sim_s``); a
+run that never walked has ``null`` for its seconds to a walk.
 
     python experiments/summarize.py <folders A ...> --versus <folders B ...>
 
@@ -45,26 +47,29 @@ def read_run(run: Path) -> dict:
     with open(run / "episodes.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     first = next((i for i, r in enumerate(rows) if r.get("eval_walks") == "True"), None)
-    upto = rows[: first + 1] if first is not None else rows
     summary = (
         json.loads((run / "summary.json").read_text()) if (run / "summary.json").is_file() else {}
     )
-    if rows and "batch" in rows[0]:  # train_ppo.py: one row per batch, counts since the start
-        at = rows[first if first is not None else -1]
-        dt = summary.get("control_interval_s")  # None while the run is still going
-        counts = {
-            "episodes": int(rows[-1]["episodes"]),
-            "episodes_to_walk": int(at["episodes"]) if first is not None else None,
-            "wall_s_to_walk": round(float(at.get("wall_s", 0.0)), 1),
-            "sim_s_to_walk": None if dt is None else round(float(at.get("frames", 0)) * dt, 1),
-        }
-    else:
-        counts = {
-            "episodes": len(rows),
-            "episodes_to_walk": first + 1 if first is not None else None,
-            "wall_s_to_walk": round(sum(float(r["wall_s"]) for r in upto), 1),
-            "sim_s_to_walk": round(sum(float(r["episode_length_s"]) for r in upto), 1),
-        }
+    ppo = bool(rows) and "batch" in rows[0]  # train_ppo.py: a row per batch, counts so far
+    dt = summary.get("control_interval_s")  # PPO's frame length; None while it runs
+
+    def spent(n: int) -> tuple[float, float | None]:
+        """The wall and simulated seconds of the first ``n`` rows."""
+        if ppo:
+            row = rows[n - 1]
+            sim = None if dt is None else round(float(row.get("frames", 0)) * dt, 1)
+            return round(float(row.get("wall_s", 0.0)), 1), sim
+        return (round(sum(float(r["wall_s"]) for r in rows[:n]), 1),
+                round(sum(float(r["episode_length_s"]) for r in rows[:n]), 1))  # fmt: skip
+
+    # a run that never walked has no time to its walk (None), not its whole run's time
+    at = (None, None) if first is None else spent(first + 1)
+    whole = spent(len(rows)) if rows else (0.0, 0.0)
+    counts = {
+        "episodes": int(rows[-1]["episodes"]) if ppo else len(rows),
+        "episodes_to_walk": None if first is None else (int(rows[first]["episodes"]) if ppo else first + 1),
+        "wall_s_to_walk": at[0], "sim_s_to_walk": at[1], "wall_s": whole[0], "sim_s": whole[1],
+    }  # fmt: skip
     return {
         "run": run.name,
         "seed": summary.get("seed", ""),
