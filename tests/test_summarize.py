@@ -113,7 +113,7 @@ def test_a_ppo_run_is_counted_from_its_batch_rows(tmp_path):
     assert r["sim_s_to_walk"] == 15.0
     assert (r["wall_s"], r["sim_s"]) == (40.0, 20.0)  # the whole run: its last row's counts
     assert r["last_return"] == 4.5  # the last batch's mean episode return
-    # the same run had its walk test never passed: no time to a walk, the whole run's kept
+    # the same run with no walk test passed: no time to a walk, the whole run's kept
     rows = (run / "episodes.csv").read_text().replace("True", "False")
     (run / "episodes.csv").write_text(rows)
     r = read_run(run)

@@ -64,7 +64,7 @@ def read_run(run: Path) -> dict:
 
     # a run that never walked has no time to its walk (None), not its whole run's time
     at = (None, None) if first is None else spent(first + 1)
-    whole = spent(len(rows)) if rows else (0.0, 0.0)
+    whole = spent(len(rows))  # no rows: not PPO's, sums of nothing
     counts = {
         "episodes": int(rows[-1]["episodes"]) if ppo else len(rows),
         "episodes_to_walk": None if first is None else (int(rows[first]["episodes"]) if ppo else first + 1),
