@@ -85,7 +85,12 @@ class WalkRunConfig:
 
     def __post_init__(self):
         check_choice("controller", self.controller, ("result", "final", "first_walk"))
+        check_float("duration_s", self.duration_s, 0.0, MAX_WALK_S, lo_open=True)
+        check_run(self)
 
+
+# a walk.py run longer than an hour of simulated time is a typo (1e9 ran until killed)
+MAX_WALK_S = 3600.0
 
 LOGGER_BACKENDS = ("none", "csv", "tensorboard", "wandb", "mlflow")
 LoggerBackend = choice_enum("LoggerBackend", LOGGER_BACKENDS)
@@ -115,6 +120,17 @@ class LoggerConfig:
     def __post_init__(self):
         check_choice("logger.backend", self.backend, LOGGER_BACKENDS)
         check_choice("logger.wandb_mode", self.wandb_mode, ("offline", "online"))
+        import importlib.util
+
+        module = LOGGER_MODULES.get(str(self.backend))
+        if module is not None and importlib.util.find_spec(module) is None:
+            raise ValueError(f"logger={self.backend} needs its package ({module} is not "
+                             f"installed): pip install {module}, or choose logger=csv / none")  # fmt: skip
+
+
+# the package each torchrl logger backend imports: checked with the config, before a run
+# folder is claimed (a refusal after it left a folder that neither a retry nor a resume took)
+LOGGER_MODULES = {"tensorboard": "tensorboard", "wandb": "wandb", "mlflow": "mlflow"}
 
 
 @dataclass
@@ -201,13 +217,36 @@ class RobustnessRunConfig:
         check_run(self)
 
 
+# The largest run seed: torch's CPU generator keeps 32 bits of a seed and cma's
+# (numpy's legacy) seed must be below 2**32, and CMA-ES is seeded with seed + 1; a larger
+# seed would silently repeat a smaller one or fail deep inside a library.
+MAX_SEED = 2**32 - 2
+
+
 def check_run(cfg) -> None:
-    """What every recipe's config must satisfy beyond its parts' own checks."""
-    check_int("seed", cfg.seed, 0)
+    """What every recipe's config must satisfy beyond its parts' own checks: the seed's
+    range, the threads, the CPG's stability at the physics step, and (for the recipes that
+    learn gains in a box) initial gains inside that box."""
+    check_int("seed", cfg.seed, 0, MAX_SEED)
+    if hasattr(cfg, "resume") and not (isinstance(cfg.resume, bool) or cfg.resume == "auto"):
+        raise ValueError(f"resume must be true, false or auto, got {cfg.resume!r}")
     if hasattr(cfg, "torch_threads"):
         check_int("torch_threads", cfg.torch_threads, 1, 256)
     if hasattr(cfg, "cpg") and hasattr(cfg, "env"):
         cfg.cpg.check_step(cfg.env.physics.dt)
+    if hasattr(cfg, "algo") and cfg.actor.gains is not None:  # train.py clips to gain_box
+        _check_in_box(cfg.actor.gains, cfg.actor.gain_box, "actor.gain_box")
+    if hasattr(cfg, "cmaes") and cfg.actor.gains is not None:  # CMA-ES searches in its bound
+        _check_in_box(cfg.actor.gains, cfg.cmaes.bound, "cmaes.bound")
+
+
+def _check_in_box(gains, box: float, key: str) -> None:
+    """Initial gains outside the box the learner keeps them in would run one episode
+    unclipped and then be clipped without a word: refused instead."""
+    out = [f"a{i + 1}={g:g}" for i, g in enumerate(gains) if abs(float(g)) > box]
+    if out:
+        raise ValueError(f"actor.gains must lie in [-{box:g}, {box:g}] ({key}), the box the "
+                         f"learner keeps them in; got {', '.join(out)}")  # fmt: skip
 
 
 def register_configs() -> ConfigStore:

@@ -60,6 +60,9 @@ class EvalConfig:
         check_float("evaluation.long_s", self.long_s, 0.0, lo_open=True)
         check_float("evaluation.push_time_s", self.push_time_s, 0.0)
         check_float("evaluation.push_duration_s", self.push_duration_s, 0.0, lo_open=True)
+        if not self.push_impulses_ns:
+            raise ValueError("evaluation.push_impulses_ns must list at least one push size "
+                             "(N s), e.g. [20, 40, 60]; got []")  # fmt: skip
         for k, j in enumerate(self.push_impulses_ns):
             check_float(f"evaluation.push_impulses_ns[{k}]", j, 0.0, lo_open=True)
 

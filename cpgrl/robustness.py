@@ -66,7 +66,15 @@ class BatteryConfig:
     def __post_init__(self):
         check_float("battery.hold_s", self.hold_s, 1.0)
         check_float("battery.sweep_step", self.sweep_step, 0.0, lo_open=True)
+        check_float("battery.sweep_min", self.sweep_min, 0.0, lo_open=True)  # a drive u0
         check_float("battery.sweep_max", self.sweep_max, self.sweep_min)
+        check_float("battery.step_x_m", self.step_x_m, 0.0, lo_open=True)  # ahead of the start
+        for k, j in enumerate(self.push_impulses_ns):
+            check_float(f"battery.push_impulses_ns[{k}]", j, 0.0, lo_open=True)
+        for k, h in enumerate(self.steps_m):
+            check_float(f"battery.steps_m[{k}]", h, -0.5, 0.5)
+        for k, p in enumerate(self.loads_percent):
+            check_float(f"battery.loads_percent[{k}]", p, 0.0, 1000.0)
         check_float("battery.push_time_s", self.push_time_s, 0.0)
         for k, d in enumerate(self.slopes_deg):
             check_float(f"battery.slopes_deg[{k}]", d, -30.0, 30.0)

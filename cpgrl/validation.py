@@ -47,14 +47,19 @@ def check_choice(key: str, value, choices: Iterable) -> object:
     return value
 
 
+def _num(x) -> str:
+    """An int as itself (a seed bound of 4294967294, not 4.29497e+09), a float by ``g``."""
+    return str(x) if isinstance(x, int) else f"{x:g}"
+
+
 def _range(lo, hi, lo_open=False, hi_open=False) -> str:
     if lo is None and hi is None:
         return ""
     if hi is None:
-        return f" {'>' if lo_open else '>='} {lo:g}"
+        return f" {'>' if lo_open else '>='} {_num(lo)}"
     if lo is None:
-        return f" {'<' if hi_open else '<='} {hi:g}"
-    return f" in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+        return f" {'<' if hi_open else '<='} {_num(hi)}"
+    return f" in {'(' if lo_open else '['}{_num(lo)}, {_num(hi)}{')' if hi_open else ']'}"
 
 
 def choice_enum(name: str, values: Iterable[str]) -> type:

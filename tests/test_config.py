@@ -43,7 +43,7 @@ def test_bad_overrides_fail_naming_the_key(override, key):
 
 
 def test_bad_values_fail_in_post_init():
-    with pytest.raises(ValueError, match="unknown actor preset"):
+    with pytest.raises(ValueError, match="actor.preset must be one of"):
         config.to_dataclass(load("walk", ["actor.preset=tagga"]))
     with pytest.raises(ValueError, match="integrator"):
         config.to_dataclass(load("walk", ["cpg.integrator=midpoint"]))
@@ -81,8 +81,17 @@ def test_the_config_groups_compose_to_what_they_say():
 
     assert initial_gains(zero.actor).abs().sum() == 0
     assert config.to_dataclass(load("train")).logger.backend == "none"  # episodes.csv only
+    import importlib.util
+
     for backend in ("csv", "tensorboard", "wandb", "mlflow"):
-        assert config.to_dataclass(load("train", [f"logger={backend}"])).logger.backend == backend
+        module = config.LOGGER_MODULES.get(backend)
+        if module is None or importlib.util.find_spec(module) is not None:
+            assert (
+                config.to_dataclass(load("train", [f"logger={backend}"])).logger.backend == backend
+            )
+        else:  # its package is absent: refused with the config, before a folder is claimed
+            with pytest.raises(ValueError, match=f"logger={backend} needs its package"):
+                config.to_dataclass(load("train", [f"logger={backend}"]))
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
         swept = compose(config_name="train", overrides=["+sweep=seeds5"], return_hydra_config=True)
     assert str(swept.hydra.sweeper.params.seed) == "0,1,2,3,4"

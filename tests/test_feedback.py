@@ -74,7 +74,7 @@ def test_bad_input_names_the_problem():
         initial_gains(ActorConfig(gains=[1.0, 2.0]))
     with pytest.raises(ValueError, match="non-finite"):
         initial_gains(ActorConfig(gains=[1, 2, 3, math.nan, 5, 6, 7, 8]))
-    with pytest.raises(ValueError, match="unknown actor preset 'tagga'"):
+    with pytest.raises(ValueError, match="actor.preset must be one of .*'tagga'"):
         ActorConfig(preset="tagga")
     with pytest.raises(ValueError, match=r"sensors \(\.\.\., 8\)"):
         FeedbackActor()(torch.zeros(7), torch.zeros(12))

@@ -31,6 +31,7 @@ from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
 from cpgrl.evaluate import evaluate_walk
 from cpgrl.gait import WalkCriterion
+from cpgrl.validation import check_float, check_int
 
 log = logging.getLogger(__name__)
 
@@ -50,6 +51,16 @@ class CMAESConfig:
     popsize: int | None = None
     bound: float = 10.0
     stop_on_walk: bool = True
+
+    def __post_init__(self):
+        check_int("cmaes.episodes", self.episodes, 1)
+        check_float("cmaes.sigma0", self.sigma0, 0.0, lo_open=True)
+        if self.popsize is not None:  # None is cma's own default; 0 is not a size
+            check_int("cmaes.popsize", self.popsize, 2, 10_000)
+        check_float("cmaes.bound", self.bound, 0.0, lo_open=True)
+        if self.sigma0 > 2 * self.bound:
+            raise ValueError(f"cmaes.sigma0={self.sigma0:g} is wider than the whole box "
+                             f"[-{self.bound:g}, {self.bound:g}] (cmaes.bound): lower it")  # fmt: skip
 
 
 def population_returns(env: VirtualBipedEnv, gains: np.ndarray) -> list[dict]:
@@ -94,7 +105,7 @@ def run_cmaes(
     actor = FeedbackActor(actor_cfg)
     x0 = initial_gains(actor_cfg).double().numpy()
     opts = {"seed": seed + 1, "bounds": [-cfg.bound, cfg.bound], "verbose": -9}
-    if cfg.popsize:
+    if cfg.popsize is not None:
         opts["popsize"] = cfg.popsize
     es = cma.CMAEvolutionStrategy(x0, cfg.sigma0, opts)
     env = VirtualBipedEnv(dataclasses.replace(env_cfg, init_noise=0.0), cpg_cfg,

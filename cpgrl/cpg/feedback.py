@@ -16,9 +16,10 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from cpgrl.cpg import matsuoka
-from cpgrl.validation import check_choice, check_float
+from cpgrl.validation import check_choice, check_float, check_int
 
 PRESETS = ("taga", "zero", "random_small")
+FLOAT32_MAX = float(torch.finfo(torch.float32).max)
 
 
 @dataclass
@@ -57,9 +58,9 @@ class ActorConfig:
     gain_box: float = 10.0
 
     def __post_init__(self):
-        if self.preset not in PRESETS:
-            raise ValueError(f"unknown actor preset {self.preset!r}; choose one of {PRESETS}")
+        check_choice("actor.preset", self.preset, PRESETS)
         check_float("actor.random_scale", self.random_scale, 0.0)
+        check_int("actor.seed", self.seed, 0, 2**32 - 1)  # torch's generator keeps 32 bits
         check_float("actor.gain_box", self.gain_box, 0.0, lo_open=True)
         check_choice("actor.w_act_entries", self.w_act_entries, ("all", "couplings"))
         if self.w_act_bound is not None:
@@ -87,6 +88,11 @@ def initial_gains(config: ActorConfig) -> torch.Tensor:
         bad = [i + 1 for i, g in enumerate(gains) if not math.isfinite(g)]
         if bad:
             raise ValueError(f"actor.gains has non-finite values at a{bad}: {gains}")
+        # the actor holds float32: 1e300 is finite here and inf there
+        bad = [i + 1 for i, g in enumerate(gains) if abs(g) > FLOAT32_MAX]
+        if bad:
+            raise ValueError(f"actor.gains has values at a{bad} beyond float32's range "
+                             f"(+-{FLOAT32_MAX:.3g}), which the actor computes in: {gains}")  # fmt: skip
         return torch.tensor(gains, dtype=torch.float32)
     if config.preset == "taga":
         return torch.tensor(matsuoka.TAGA_GAINS, dtype=torch.float32)

@@ -82,8 +82,10 @@ class CPGConfig:
             raise ValueError(
                 f"cpg: {self.integrator} at the physics step {dt:g} s is unstable for these "
                 f"time constants (step x fastest rate = {dt * rate:.3g}, must be < {bound}); "
-                f"raise cpg.tau_hip / cpg.tau_distal (smallest tau {float(tau.min()):g} s) "
-                "or lower env.physics.dt"
+                f"raise cpg.tau_hip / cpg.tau_distal (smallest tau {float(tau.min()):g} s), "
+                f"bring the weights cpg.w_mutual={self.w_mutual:g} / cpg.w_hip_cross="
+                f"{self.w_hip_cross:g} / cpg.w_hip_to_distal={self.w_hip_to_distal:g} or "
+                f"cpg.beta={self.beta:g} towards Taga's (-2, -1, -1, 2.5), or lower env.physics.dt"
             )
 
     def arrays(self) -> tuple:

@@ -149,6 +149,22 @@ def _bool_spec(shape):
     return Binary(n=1, shape=(*shape, 1), dtype=torch.bool)
 
 
+def check_batch_size(batch_size) -> torch.Size:
+    """``batch_size`` as a ``torch.Size``: ``()`` or ``(N,)`` with N >= 1.
+
+    Raises:
+        ValueError: any other shape, or N below 1 (0 or -1 would fail deep in torchrl or
+            numpy).
+    """
+    try:
+        size = torch.Size(batch_size)
+    except TypeError:
+        raise ValueError(f"batch_size must be () or (N,), got {batch_size!r}") from None
+    if len(size) > 1 or (len(size) == 1 and size[0] < 1):
+        raise ValueError(f"batch_size must be () or (N,) with N >= 1 sub-envs, got {tuple(size)}")
+    return size
+
+
 class TagaBipedEnv(EnvBase):
     """The biped body as a TorchRL env; see the module docstring for the MDP.
 
@@ -166,9 +182,7 @@ class TagaBipedEnv(EnvBase):
     def __init__(self, config: BipedEnvConfig | None = None, batch_size=(), seed=None,
                  device="cpu", physics=None):  # fmt: skip
         self.config = config or BipedEnvConfig()
-        batch_size = torch.Size(batch_size)
-        if len(batch_size) > 1:
-            raise ValueError(f"batch_size must be () or (N,), got {tuple(batch_size)}")
+        batch_size = check_batch_size(batch_size)
         super().__init__(device=device, batch_size=batch_size)
         self.n_envs = int(np.prod(batch_size)) if len(batch_size) else 1
         c = self.config

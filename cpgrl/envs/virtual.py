@@ -32,7 +32,7 @@ from torchrl.data import Bounded, Composite, Unbounded
 from cpgrl.cpg import matsuoka
 from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs import kernels, perturbations
-from cpgrl.envs.biped_env import BipedEnvConfig, TagaBipedEnv
+from cpgrl.envs.biped_env import BipedEnvConfig, TagaBipedEnv, check_batch_size
 from cpgrl.envs.reference import TORQUE_MATRIX
 from cpgrl.validation import check_float
 
@@ -76,6 +76,7 @@ class VirtualBipedEnv(TagaBipedEnv):
         config = config or VirtualEnvConfig()
         self.cpg_config = cpg or CPGConfig()
         self.cpg_config.check_step(config.physics.dt)
+        batch_size = check_batch_size(batch_size)
         n = int(np.prod(batch_size)) if len(batch_size) else 1
         w, tau, tau_adapt, beta, u0 = self.cpg_config.arrays()
         self._cpg_params = (w, tau, tau_adapt, beta)

@@ -70,7 +70,9 @@ class PhysicsConfig:
         for name in ("kg", "bg", "b1", "b2", "bk", "kk"):
             check_float(f"env.physics.{name}", getattr(self, name), 0.0)
         check_int("env.physics.solver_iterations", self.solver_iterations, 1)
-        check_float("env.physics.gravity", self.gravity)
+        # the magnitude, pointing down (bullet.py sets -gravity): a negative one lifts
+        # the body off and every episode blows up
+        check_float("env.physics.gravity", self.gravity, 0.0, lo_open=True)
 
 
 @dataclass
