@@ -113,3 +113,24 @@ def load_latest(path: str | Path, method: str | None = None) -> dict | None:
             os.replace(path, path.with_name(path.stem + ".corrupt" + path.suffix))
         log.warning("%s; resuming from the earlier checkpoint %s", err, prev.name)
         return payload
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``python -m cpgrl.checkpoint config <checkpoint.pt>``: print the run's config text
+    that the checkpoint keeps (to restore a damaged config.yaml and resume)."""
+    import argparse
+    import sys
+
+    ap = argparse.ArgumentParser(prog="python -m cpgrl.checkpoint", description=main.__doc__)
+    ap.add_argument("what", choices=["config"], help="what to print")
+    ap.add_argument("path", help="a checkpoint.pt or checkpoint.prev.pt")
+    args = ap.parse_args(argv)
+    try:
+        payload = load(args.path)
+    except CheckpointError as err:
+        raise SystemExit(f"cpgrl.checkpoint: {err}") from None
+    sys.stdout.write(payload["config"])
+
+
+if __name__ == "__main__":
+    main()

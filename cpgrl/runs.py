@@ -21,14 +21,80 @@ class RunFolderError(Exception):
     """A folder that is not a run, or lacks what was asked of it."""
 
 
-def read_summary(run: str | Path) -> dict:
+def read_summary(run: str | Path, missing_ok: bool = False) -> dict:
+    """The run's ``summary.json`` as a dict (``{}`` where it is missing and
+    ``missing_ok``: a run still going).
+
+    Raises:
+        RunFolderError: it is missing (unless ``missing_ok``), cut short or otherwise not
+            JSON, or JSON but not an object, naming the file.
+    """
     path = Path(run) / "summary.json"
     if not path.is_file():
+        if missing_ok:
+            return {}
         raise RunFolderError(f"{run} has no summary.json: not a finished run folder")
     try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as err:
-        raise RunFolderError(f"{path} is not valid JSON ({err})") from None
+        value = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise RunFolderError(f"{path} is damaged: not valid JSON (cut short? {err})") from None
+    if not isinstance(value, dict):
+        raise RunFolderError(f"{path} is damaged: a JSON {type(value).__name__}, not the "
+                             "object of a run's summary")  # fmt: skip
+    return value
+
+
+def read_episodes(run: str | Path) -> list[dict[str, str]]:
+    """The rows of the run's ``episodes.csv`` (train.py, train_cmaes.py, train_ppo.py), as
+    ``csv.DictReader`` gives them (:func:`read_rows`)."""
+    path = Path(run) / "episodes.csv"
+    if not path.is_file():
+        raise RunFolderError(f"{run} has no episodes.csv: not a run folder")
+    return read_rows(path)
+
+
+def read_rows(path: str | Path) -> list[dict[str, str]]:
+    """The rows of a run's episodes file at ``path``, as ``csv.DictReader`` gives them.
+
+    A last line without its line end is a row that a kill cut while it was appended (a
+    resume writes it again): it is dropped, with a warning naming the file. Any other
+    damage is refused.
+
+    Raises:
+        RunFolderError: the file is missing, empty (0 bytes: no header), has no
+            ``episode`` / ``batch`` column, or a row other than the last has the wrong
+            number of cells, naming the file and the line.
+    """
+    import csv
+    import io
+    import logging
+
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError:
+        raise RunFolderError(f"{path} is damaged: not text") from None
+    if not text.strip():
+        raise RunFolderError(f"{path} is empty ({path.stat().st_size} bytes, not even its "
+                             "header): a damaged run; delete the run or resume it")  # fmt: skip
+    lines = text.splitlines(keepends=True)
+    if len(lines) > 1 and not lines[-1].endswith("\n"):
+        logging.getLogger(__name__).warning(
+            "%s: its last line (%d) was cut while it was written; read without it", path, len(lines)
+        )
+        lines = lines[:-1]
+    reader = csv.reader(io.StringIO("".join(lines)))
+    header = next(reader)
+    if "episode" not in header and "batch" not in header:
+        raise RunFolderError(f"{path} is damaged: its header has no episode or batch column "
+                             f"({','.join(header)[:80]})")  # fmt: skip
+    rows = []
+    for n, cells in enumerate(reader, start=2):
+        if len(cells) != len(header):
+            raise RunFolderError(f"{path} is damaged: line {n} has {len(cells)} cells, the "
+                                 f"header {len(header)}")  # fmt: skip
+        rows.append(dict(zip(header, cells)))
+    return rows
 
 
 def run_config(run: str | Path, schema: type):

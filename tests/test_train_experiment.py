@@ -428,17 +428,12 @@ def test_a_second_process_in_a_running_runs_folder_is_refused(tmp_path):
     """A resume started while the run still runs (the run's own process holds the
     folder's lock) is refused by name and changes nothing; once the holder is gone (here
     killed with SIGKILL) the same resume goes ahead."""
-    import signal
     import time
 
+    from conftest import folder_held
+
     out = tmp_path / "run"
-    holder = subprocess.Popen([sys.executable, "-c",
-                               "import sys, time; from pathlib import Path; "
-                               "from cpgrl.recipes.runfolder import claim; "
-                               f"claim(Path({str(out)!r})); print('held', flush=True); time.sleep(60)"],
-                              stdout=subprocess.PIPE, text=True)  # fmt: skip
-    try:
-        assert holder.stdout.readline().strip() == "held"
+    with folder_held(out) as holder:
         # (train.log is Hydra's job log: it records the refused attempt)
         before = sorted(p.name for p in out.iterdir() if p.name != "train.log")
         proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "train.py"), "algo.episodes=2",
@@ -446,9 +441,6 @@ def test_a_second_process_in_a_running_runs_folder_is_refused(tmp_path):
         assert proc.returncode != 0
         assert f"is in use by a running process (pid {holder.pid})" in proc.stderr
         assert sorted(p.name for p in out.iterdir() if p.name != "train.log") == before
-    finally:
-        holder.send_signal(signal.SIGKILL)
-        holder.wait()
     time.sleep(0.1)
     proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "train.py"), "algo.episodes=2",
                            "env.backend=native", f"hydra.run.dir={out}"],

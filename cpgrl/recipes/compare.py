@@ -31,6 +31,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from cpgrl import runs as runs_reader  # noqa: E402
+from cpgrl.recipes.runfolder import recipe_of  # noqa: E402
 from cpgrl.recipes.summarize import runs_in  # noqa: E402
 from cpgrl.viz.curves import smooth  # noqa: E402
 
@@ -66,11 +68,8 @@ def label(summary: dict, run: Path | None = None) -> str:
 
 def read_run(run: Path) -> dict:
     """Per-run curves (against episodes, frames, wall seconds) and walk numbers."""
-    with open(run / "episodes.csv", newline="") as f:
-        rows = list(csv.DictReader(f))
-    summary = (
-        json.loads((run / "summary.json").read_text()) if (run / "summary.json").is_file() else {}
-    )
+    rows = runs_reader.read_episodes(run)  # a damaged file: RunFolderError, naming it
+    summary = runs_reader.read_summary(run, missing_ok=True)
     if "batch" in (rows[0] if rows else {}):  # PPO: one row per collector batch
         ep = np.array([float(r["episodes"]) for r in rows])
         frames = np.array([float(r["frames"]) for r in rows])
@@ -214,11 +213,23 @@ def curves(runs: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    try:
+        _main(argv)
+    except runs_reader.RunFolderError as err:  # a damaged run file: one line, naming it
+        raise SystemExit(f"compare.py: {err}") from None
+
+
+def _main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("folders", nargs="+")
     ap.add_argument("--out", default="compare")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    held = recipe_of(out) if out.is_dir() else None
+    if held is not None:  # compare.py writes comparison.* and curves.png into --out
+        raise SystemExit(f"compare.py: --out {out} holds a {held} run: give compare.py a "
+                         "folder of its own")  # fmt: skip
     # an argument that is itself one run counts as its folder of runs (seed0 seed1 ... or a
     # glob of runs give one row, not a row per run)
     by_arg = defaultdict(list)
@@ -235,7 +246,6 @@ def main() -> None:
     runs = name_rows(runs)
     if not runs:
         raise SystemExit(f"no run folders (with episodes.csv) under {args.folders}")
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rows = table(runs)
     with open(out / "comparison.csv", "w", newline="") as f:

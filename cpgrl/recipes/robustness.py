@@ -18,14 +18,15 @@ import hydra
 from omegaconf import DictConfig
 
 import cpgrl.config  # noqa: E402, F401  (registers the schemas with Hydra)
-from cpgrl import runs  # noqa: E402
+from cpgrl import runs  # noqa: E402, F401
 from cpgrl.cpg.feedback import FeedbackActor  # noqa: E402
 from cpgrl.recipes.runfolder import (  # noqa: E402
-    RunError,
     dumps,
     finish,
+    guard,
     run_config,
     run_folder,
+    run_recipe,
     save_config,
     write_atomic,
 )
@@ -35,10 +36,7 @@ from cpgrl.viz.robustness import battery_figure  # noqa: E402
 
 @hydra.main(version_base="1.3", config_path="pkg://cpgrl.conf", config_name="robustness")
 def main(dcfg: DictConfig) -> None:
-    try:
-        run(dcfg)
-    except (RunError, runs.RunFolderError) as err:
-        raise SystemExit(f"robustness.py: {err}") from None
+    run_recipe("robustness.py", run, dcfg)
 
 
 def run(dcfg: DictConfig) -> None:
@@ -49,6 +47,7 @@ def run(dcfg: DictConfig) -> None:
         c = runs.load_controller(cfg.from_run, cfg.controller)
         env, cpg, actor_cfg, source = c.env, c.cpg, c.actor, c.source
     out = run_folder()
+    guard(out, "robustness.py")  # never into a training run's folder, nor a running one
     save_config(out, dcfg)
     actor = FeedbackActor(actor_cfg)
     result = run_battery(env, cpg, actor, cfg.battery, cfg.criterion)

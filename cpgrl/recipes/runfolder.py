@@ -7,16 +7,25 @@ command line's values are compared with it: only the keys a recipe lists as safe
 change, such as ``algo.episodes``, may differ; any other difference is refused, naming
 each key). ``resume=auto`` resumes where the folder holds a run and starts afresh where
 it does not: what a sweep interrupted part way needs, run again with the same command
-(``experiments/reproduce.py`` passes it). Every start is recorded in ``invocations.jsonl``.
+(``experiments/reproduce.py`` passes it). Every start is recorded in ``invocations.jsonl``,
+with the sha256 of the config.yaml it left, which a resume checks the file against.
+
+Every recipe validates its whole config before it writes anything (:func:`run_config`),
+then guards its folder (:func:`guard`: the folder's lock, and a refusal where the folder
+holds another recipe's run, told by the ``.recipe`` marker each recipe leaves), and ends
+any refusal with one line (:func:`run_recipe`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import fcntl
+import hashlib
 import json
 import math
 import os
+import shlex
 import signal
 import sys
 from pathlib import Path
@@ -27,6 +36,17 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 # files that mean "a run lives here" (Hydra's own log and .hydra/ do not)
 RUN_FILES = ("config.yaml", "episodes.csv", "checkpoint.pt", "checkpoint.prev.pt",
              "summary.json", "logs")  # fmt: skip
+
+# the recipe whose run a folder holds, by the schema it was composed with; and for a
+# folder written before the ``.recipe`` marker, by a top-level key only that schema has
+RECIPES = {"TrainRunConfig": "train.py", "CMAESRunConfig": "train_cmaes.py",
+           "PPORunConfig": "train_ppo.py", "WalkRunConfig": "walk.py",
+           "RobustnessRunConfig": "robustness.py"}  # fmt: skip
+_RECIPE_KEYS = {"algo": "train.py", "cmaes": "train_cmaes.py", "ppo": "train_ppo.py",
+                "battery": "robustness.py", "duration_s": "walk.py"}  # fmt: skip
+_METHOD_RECIPES = {"cpg_actor_critic": "train.py", "cpg_nac": "train.py",
+                   "cmaes": "train_cmaes.py"}  # fmt: skip
+MARKER = ".recipe"
 
 
 class RunDone(Exception):
@@ -43,22 +63,98 @@ class RunError(Exception):
     """A problem with the run folder or the command line, reported as one line."""
 
 
+def run_recipe(name: str, fn, dcfg: DictConfig) -> None:
+    """Run a recipe's ``fn(dcfg)``: a :class:`RunError`, a damaged run folder
+    (:class:`cpgrl.runs.RunFolderError`) or an OS error (a full disk, a folder it may not
+    write) ends it with one line on stderr, ``<name>: <what>``, and a non-zero exit. The
+    recipes write every file atomically, so such an end leaves each file whole."""
+    from cpgrl.runs import RunFolderError
+
+    try:
+        fn(dcfg)
+    except (RunError, RunFolderError) as err:
+        raise SystemExit(f"{name}: {err}") from None
+    except OSError as err:
+        where = f" ({err.filename})" if err.filename else ""
+        raise SystemExit(f"{name}: {err.strerror or err}{where}") from None
+
+
 def run_config(dcfg: DictConfig, schema: type | None = None):
     """The validated dataclass config of ``dcfg`` (a composed config, or a saved one
     given with its ``schema``); any bad value is a :class:`RunError` naming the key."""
     from omegaconf.errors import OmegaConfBaseException
 
-    from cpgrl.config import to_dataclass, typed
+    from cpgrl.config import MAX_SEED, to_dataclass, typed
+    from cpgrl.validation import check_int
 
     try:
+        if "seed" in dcfg:  # before the parts that copy it (actor.seed: ${seed}) name theirs
+            check_int("seed", OmegaConf.select(dcfg, "seed"), 0, MAX_SEED)
         return to_dataclass(dcfg if schema is None else typed(dcfg, schema))
     except (ValueError, OmegaConfBaseException) as err:
-        raise RunError(f"invalid config: {err}") from None
+        msg = str(err)
+        if msg.startswith("ngnet.") and "critic" in dcfg:  # as the user types it
+            msg = "critic." + msg
+        raise RunError(f"invalid config: {msg}") from None
 
 
 def run_folder() -> Path:
-    """The Hydra run (or multirun job) folder."""
-    return Path(HydraConfig.get().runtime.output_dir)
+    """The Hydra run (or multirun job) folder.
+
+    Raises:
+        RunError: ``hydra.run.dir`` (or ``hydra.sweep.dir``) is empty, which would put the
+            run's files into the current directory."""
+    hc = HydraConfig.get()
+    from hydra.types import RunMode
+
+    multirun = hc.mode == RunMode.MULTIRUN
+    given = hc.sweep.dir if multirun else hc.run.dir
+    if given is None or not str(given).strip():
+        key = "hydra.sweep.dir" if multirun else "hydra.run.dir"
+        raise RunError(f"{key} is empty: a run needs a folder of its own (give {key}=<folder>, "
+                       "or leave it out for the dated default)")  # fmt: skip
+    return Path(hc.runtime.output_dir)
+
+
+def recipe_of(out: Path) -> str | None:
+    """The recipe (``"train.py"``, ``"walk.py"``, ...) whose run ``out`` holds, or None for a
+    folder without one: its ``.recipe`` marker, else (a folder written before the marker)
+    the config.yaml's top-level keys, the summary's method, or ``"another recipe"`` where a
+    checkpoint or summary is there but says nothing readable."""
+    marker = out / MARKER
+    if marker.is_file():
+        return marker.read_text().strip() or "another recipe"
+    cfg = out / "config.yaml"
+    if cfg.is_file():
+        try:
+            keys = OmegaConf.create(cfg.read_text())
+        except Exception:  # noqa: BLE001  (a damaged file: still somebody's run)
+            keys = None
+        if isinstance(keys, DictConfig):
+            for key, recipe in _RECIPE_KEYS.items():
+                if key in keys:
+                    return recipe
+    summary = _read_json(out / "summary.json")
+    if summary is not None:
+        method = str(summary.get("method", ""))
+        return _METHOD_RECIPES.get(method, "train_ppo.py" if "ppo" in method else "another recipe")
+    if existing_run_files(out):
+        return "another recipe"
+    return None
+
+
+def guard(out: Path, recipe: str) -> None:
+    """Hold ``out`` (:func:`claim`: a running run refuses) and refuse it where it holds
+    another recipe's run (``walk.py`` pointed at a training run's folder would overwrite
+    its config.yaml); then mark it as ``recipe``'s. Every recipe calls this (or
+    :func:`start_run`, which does) before it writes anything into its folder."""
+    claim(out)
+    held = recipe_of(out)
+    if held is not None and held != recipe:
+        raise RunError(f"{out} holds a {held} run, not a {recipe} one: give {recipe} another "
+                       "folder (hydra.run.dir=<new folder>) so that run stays as it is")  # fmt: skip
+    if held is None:
+        write_atomic(out / MARKER, recipe + "\n")
 
 
 def command_overrides() -> list[str]:
@@ -135,23 +231,30 @@ def claim(out: Path) -> None:
     _CLAIMS[key] = f
 
 
-def _refuse_if_run(out: Path, resumable: bool) -> None:
+def _refuse_if_run(out: Path, resumable: bool, recipe: str | None = None) -> None:
     found = existing_run_files(out)
     if found:
-        how = (f"continue it with 'resume=true hydra.run.dir={out}' (a sweep: its own "
-               "command with resume=auto), or give" if resumable
+        held = recipe_of(out)
+        if recipe is not None and held not in (None, recipe):
+            raise RunError(f"{out} holds a {held} run ({', '.join(found)}), not a {recipe} "
+                           "one: give a new hydra.run.dir for this run")  # fmt: skip
+        how = (f"continue it with resume=true hydra.run.dir={shlex.quote(str(out))} (a sweep: "
+               "its own command with resume=auto), or give" if resumable
                else "this recipe has no resume: give")  # fmt: skip
         raise RunError(f"{out} already holds a run ({', '.join(found)}): {how} a new "
                        "hydra.run.dir (or delete the folder) to start afresh")  # fmt: skip
 
 
-def check_fresh(out: Path, resumable: bool = True) -> None:
+def check_fresh(out: Path, resumable: bool = True, recipe: str | None = None) -> None:
     """Refuse a fresh start into a folder that already holds a run or is in use, then
-    hold it (:func:`claim`; checked again once held, for a start racing this one).
-    ``resumable``: whether the refusal may suggest ``resume=true``."""
-    _refuse_if_run(out, resumable)
+    hold it (:func:`claim`; checked again once held, for a start racing this one) and mark
+    it as ``recipe``'s (:func:`guard`). ``resumable``: whether the refusal may suggest
+    ``resume=true``."""
+    _refuse_if_run(out, resumable, recipe)
     claim(out)
-    _refuse_if_run(out, resumable)
+    _refuse_if_run(out, resumable, recipe)
+    if recipe is not None:
+        guard(out, recipe)
 
 
 def _plain(node):
@@ -188,10 +291,16 @@ def resumed_config(out: Path, current: DictConfig, resumable: tuple[str, ...],
     if not path.is_file():
         raise RunError(f"resume=true but {out} holds no run (no config.yaml): nothing to "
                        "resume; start the run with its own overrides instead")  # fmt: skip
+    text = path.read_text()
     try:
-        saved = OmegaConf.create(path.read_text())
+        saved = OmegaConf.create(text)
     except Exception as err:  # a corrupt file, reported as such
-        raise RunError(f"cannot resume: {path} is unreadable ({err})") from err
+        raise RunError(
+            f"cannot resume: {path} is unreadable ({str(err).splitlines()[0]}){_restore_hint(out)}"
+        ) from None
+    if not text.strip() or not isinstance(saved, DictConfig) or not len(saved):
+        what = "empty" if not text.strip() else "not a mapping of config keys"
+        raise RunError(f"cannot resume: {path} is {what}{_restore_hint(out)}")
     changed, refused = {}, []
     for ov in command_overrides() if overrides is None else overrides:
         key = ov.split("=", 1)[0].lstrip("+~")
@@ -216,10 +325,65 @@ def resumed_config(out: Path, current: DictConfig, resumable: tuple[str, ...],
     return saved, changed
 
 
+def _restore_hint(out: Path) -> str:
+    """What to do about a damaged config.yaml: the checkpoint keeps the run's config."""
+    for name in ("checkpoint.pt", "checkpoint.prev.pt"):
+        if (out / name).is_file():
+            q = shlex.quote(str(out))
+            return (f"; its checkpoint keeps the run's config: 'python -m cpgrl.checkpoint config "
+                    f"{shlex.quote(str(out / name))} > {q}/config.yaml' restores it, then resume")  # fmt: skip
+    return "; restore it from a copy, or start the run again in a new folder"
+
+
+def config_digest(text: str) -> str:
+    """The sha256 of a config.yaml's text, as :func:`record_invocation` records it."""
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def check_config_file(out: Path, schema: type) -> None:
+    """Refuse a ``config.yaml`` that is not the one the run wrote: a top-level key of
+    ``schema`` missing (the file cut short: the last key of every recipe's schema is a
+    top-level one, so a cut at any line loses one), or a text whose sha256 differs from
+    the one ``invocations.jsonl`` recorded when the run wrote it (a cut inside a line, an
+    edit by hand), for a run without a checkpoint (with one, :func:`start_run` compares
+    the file with the config the checkpoint keeps). A folder written before the digest
+    was recorded is checked for the keys alone.
+
+    Raises:
+        RunError: naming the file and what is wrong with it.
+    """
+    path = out / "config.yaml"
+    text = path.read_text()
+    saved = OmegaConf.create(text)
+    missing = [f.name for f in dataclasses.fields(schema) if f.name not in saved]
+    if missing:
+        raise RunError(f"cannot resume: {path} is incomplete (no {', '.join(missing)}: cut "
+                       f"short?){_restore_hint(out)}")  # fmt: skip
+    if any((out / n).exists() for n in ("checkpoint.pt", "checkpoint.prev.pt")):
+        return
+    recorded = None
+    try:
+        for line in (out / "invocations.jsonl").read_text().splitlines():
+            try:
+                recorded = json.loads(line).get("config_sha256", recorded)
+            except (ValueError, AttributeError):
+                continue  # a line cut by a kill: the earlier ones still count
+    except OSError:
+        return
+    if recorded is not None and recorded != config_digest(text):
+        raise RunError(f"cannot resume: {path} is not the config this run wrote (its sha256 "
+                       "differs from the one invocations.jsonl recorded: cut short or edited "
+                       f"by hand){_restore_hint(out)}")  # fmt: skip
+
+
 def record_invocation(out: Path, **fields) -> None:
-    """Append one line to ``invocations.jsonl``: when, the command, and ``fields``."""
+    """Append one line to ``invocations.jsonl``: when, the command, ``fields``, and the
+    sha256 of the run's config.yaml as this start left it, which a resume checks the file
+    against (:func:`check_config_file`)."""
     line = {"time": datetime.datetime.now().isoformat(timespec="seconds"),
             "argv": sys.argv, **fields}  # fmt: skip
+    if (out / "config.yaml").is_file():
+        line["config_sha256"] = config_digest((out / "config.yaml").read_text())
     with open(out / "invocations.jsonl", "a") as f:
         f.write(json.dumps(line) + "\n")
 
@@ -423,10 +587,17 @@ def start_run(out: Path, dcfg: DictConfig, schema: type, method: str,
     if auto:  # decided here, once: the caller reads dcfg.resume after
         with open_dict(dcfg):
             dcfg.resume = bool(existing_run_files(out))
+    recipe = RECIPES.get(schema.__name__)
     if not dcfg.resume:
-        check_fresh(out)
-        return run_config(dcfg), dcfg, None, {}
+        cfg = run_config(dcfg)  # the whole config first: a refused start writes nothing
+        check_fresh(out, recipe=recipe)
+        return cfg, dcfg, None, {}
+    held = recipe_of(out)
+    if held is not None and recipe is not None and held != recipe:
+        raise RunError(f"{out} holds a {held} run, not a {recipe} one: resume it with "
+                       f"{held}, or give {recipe} another folder")  # fmt: skip
     run_dcfg, changed = resumed_config(out, dcfg, resumable)
+    check_config_file(out, schema)
     if auto:
         _refuse_another_config(out, dcfg, run_dcfg, resumable)
         summary = _read_json(out / "summary.json") if not changed else None
@@ -434,6 +605,8 @@ def start_run(out: Path, dcfg: DictConfig, schema: type, method: str,
             raise RunDone(summary)
     cfg = run_config(run_dcfg, schema)
     claim(out)
+    if recipe is not None:
+        guard(out, recipe)
     try:
         saved = checkpoint.load_latest(out / "checkpoint.pt", method)
     except checkpoint.CheckpointError as err:
@@ -443,6 +616,6 @@ def start_run(out: Path, dcfg: DictConfig, schema: type, method: str,
         for key in resumable:
             OmegaConf.update(ck_cfg, key, OmegaConf.select(run_dcfg, key), merge=False)
         if to_yaml(ck_cfg) != to_yaml(run_dcfg):
-            raise RunError(f"{out / 'config.yaml'} no longer matches the config its checkpoint "
-                           "was made with (edited by hand?); restore it to resume")  # fmt: skip
+            raise RunError(f"cannot resume: {out / 'config.yaml'} no longer matches the config "
+                           f"its checkpoint keeps (cut short or edited by hand){_restore_hint(out)}")  # fmt: skip
     return cfg, run_dcfg, saved, changed

@@ -25,15 +25,14 @@ the aggregate as ``"versus"``.
 from __future__ import annotations
 
 import argparse
-import csv
 import itertools
-import json
 import math
 import statistics
 from pathlib import Path
 
 import numpy as np
 
+from cpgrl import runs as runs_reader
 from cpgrl.recipes.runfolder import dumps  # strict JSON: null for NaN
 
 
@@ -44,12 +43,9 @@ def runs_in(path: Path) -> list[Path]:
 
 
 def read_run(run: Path) -> dict:
-    with open(run / "episodes.csv", newline="") as f:
-        rows = list(csv.DictReader(f))
+    rows = runs_reader.read_episodes(run)  # a damaged file: RunFolderError, naming it
     first = next((i for i, r in enumerate(rows) if r.get("eval_walks") == "True"), None)
-    summary = (
-        json.loads((run / "summary.json").read_text()) if (run / "summary.json").is_file() else {}
-    )
+    summary = runs_reader.read_summary(run, missing_ok=True)  # none yet: a run still going
     ppo = bool(rows) and "batch" in rows[0]  # train_ppo.py: a row per batch, counts so far
     dt = summary.get("control_interval_s")  # PPO's frame length; None while it runs
 
@@ -156,12 +152,26 @@ def rank_test(a: list, b: list, n_perm: int = 200_000, seed: int = 0) -> dict:
 
 
 def main(argv: list[str] | None = None) -> dict:
+    try:
+        return _main(argv)
+    except runs_reader.RunFolderError as err:  # a damaged run file: one line, naming it
+        raise SystemExit(f"summarize.py: {err}") from None
+
+
+def _main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("folders", nargs="+", help="run folders or folders of run folders")
     ap.add_argument("--json", help="also write the rows and the aggregate to this file")
     ap.add_argument("--versus", nargs="+", metavar="FOLDER",
                     help="run folders to test the first walks against (rank_test)")  # fmt: skip
     args = ap.parse_args(argv)
+    if args.json:  # never over a run's own files
+        from cpgrl.recipes.runfolder import recipe_of
+
+        held = recipe_of(Path(args.json).parent)
+        if held is not None:
+            raise SystemExit(f"summarize.py: --json {args.json} is inside a {held} run's folder: "
+                             "write it elsewhere")  # fmt: skip
     found = [r for a in args.folders for r in runs_in(Path(a))]
     if not found:
         raise SystemExit(f"no run folders (with episodes.csv) under {args.folders}")

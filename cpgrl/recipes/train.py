@@ -53,6 +53,7 @@ from cpgrl.recipes.runfolder import (  # noqa: E402
     make_logger,
     record_invocation,
     run_folder,
+    run_recipe,
     save_config,
     set_threads,
     start_run,
@@ -92,10 +93,7 @@ def save_checkpoint(path: Path, state, cfg_yaml: str) -> None:
 
 @hydra.main(version_base="1.3", config_path="pkg://cpgrl.conf", config_name="train")
 def main(dcfg: DictConfig) -> None:
-    try:
-        run(dcfg)
-    except RunError as err:
-        raise SystemExit(f"train.py: {err}") from None
+    run_recipe("train.py", run, dcfg)
 
 
 def run(dcfg: DictConfig) -> None:

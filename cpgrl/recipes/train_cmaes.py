@@ -25,11 +25,11 @@ from cpgrl.evaluate import evaluate_controller  # noqa: E402
 from cpgrl.evaluate import summary as eval_summary  # noqa: E402
 from cpgrl.recipes.runfolder import (  # noqa: E402
     Progress,
-    RunError,
     check_fresh,
     finish,
     run_config,
     run_folder,
+    run_recipe,
     save_config,
     set_threads,
     to_yaml,
@@ -42,18 +42,15 @@ COLUMNS = ["episode", "return", "distance_m", "episode_length_s", *[f"a{i}" for 
 
 @hydra.main(version_base="1.3", config_path="pkg://cpgrl.conf", config_name="cmaes")
 def main(dcfg: DictConfig) -> None:
-    try:
-        run(dcfg)
-    except RunError as err:
-        raise SystemExit(f"train_cmaes.py: {err}") from None
+    run_recipe("train_cmaes.py", run, dcfg)
 
 
 def run(dcfg: DictConfig) -> None:
     t0 = time.perf_counter()
-    cfg: CMAESRunConfig = run_config(dcfg)
-    set_threads(cfg.torch_threads)
+    cfg: CMAESRunConfig = run_config(dcfg)  # the whole config first: a refusal writes nothing
     out = run_folder()
-    check_fresh(out, resumable=False)
+    check_fresh(out, resumable=False, recipe="train_cmaes.py")
+    set_threads(cfg.torch_threads)
     save_config(out, dcfg)
     bar = Progress(total=cfg.cmaes.episodes, desc="episodes")
 

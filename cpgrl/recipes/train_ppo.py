@@ -34,13 +34,13 @@ from cpgrl.evaluate import summary as eval_summary  # noqa: E402
 from cpgrl.recipes.runfolder import (  # noqa: E402
     Progress,
     RunDone,
-    RunError,
     dumps,
     fault_point,
     finish,
     make_logger,
     record_invocation,
     run_folder,
+    run_recipe,
     save_config,
     set_threads,
     start_run,
@@ -67,10 +67,7 @@ def write_rows(path: Path, rows: list[dict]) -> None:
 
 @hydra.main(version_base="1.3", config_path="pkg://cpgrl.conf", config_name="ppo")
 def main(dcfg: DictConfig) -> None:
-    try:
-        run(dcfg)
-    except RunError as err:
-        raise SystemExit(f"train_ppo.py: {err}") from None
+    run_recipe("train_ppo.py", run, dcfg)
 
 
 def run(dcfg: DictConfig) -> None:

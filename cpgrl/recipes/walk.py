@@ -26,10 +26,11 @@ from cpgrl.config import PPORunConfig, WalkRunConfig  # noqa: E402
 from cpgrl.cpg.feedback import FeedbackActor  # noqa: E402
 from cpgrl.evaluate import rollout_controller, trajectory_metrics  # noqa: E402
 from cpgrl.recipes.runfolder import (  # noqa: E402
-    RunError,
     dumps,
+    guard,
     run_config,
     run_folder,
+    run_recipe,
     save_config,
     write_atomic,
 )
@@ -81,21 +82,23 @@ def run_walk_ppo(run, which: str, cfg: WalkRunConfig, out: Path) -> dict:
 
 @hydra.main(version_base="1.3", config_path="pkg://cpgrl.conf", config_name="walk")
 def main(dcfg: DictConfig) -> None:
-    try:
-        cfg: WalkRunConfig = run_config(dcfg)
-        method = runs.read_summary(cfg.from_run).get("method", "") if cfg.from_run else ""
-        ppo = "ppo" in method  # ppo_torque, ppo_virtual, cpg_ppo: a policy network
-        if cfg.from_run and not ppo:  # the run's controller on the run's own system
-            c = runs.load_controller(cfg.from_run, cfg.controller)
-            cfg = dataclasses.replace(cfg, env=c.env, cpg=c.cpg, actor=c.actor,
-                                      criterion=c.criterion, seed=c.seed)  # fmt: skip
-            log.info("replaying %s", c.source)
-        elif ppo:
-            saved = runs.run_config(cfg.from_run, PPORunConfig)
-            cfg = dataclasses.replace(cfg, criterion=saved.criterion)
-    except (RunError, runs.RunFolderError) as err:
-        raise SystemExit(f"walk.py: {err}") from None
+    run_recipe("walk.py", run, dcfg)
+
+
+def run(dcfg: DictConfig) -> None:
+    cfg: WalkRunConfig = run_config(dcfg)
+    method = runs.read_summary(cfg.from_run).get("method", "") if cfg.from_run else ""
+    ppo = "ppo" in method  # ppo_torque, ppo_virtual, cpg_ppo: a policy network
+    if cfg.from_run and not ppo:  # the run's controller on the run's own system
+        c = runs.load_controller(cfg.from_run, cfg.controller)
+        cfg = dataclasses.replace(cfg, env=c.env, cpg=c.cpg, actor=c.actor,
+                                  criterion=c.criterion, seed=c.seed)  # fmt: skip
+        log.info("replaying %s", c.source)
+    elif ppo:
+        saved = runs.run_config(cfg.from_run, PPORunConfig)
+        cfg = dataclasses.replace(cfg, criterion=saved.criterion)
     out = run_folder()
+    guard(out, "walk.py")  # never into a training run's folder, nor a running one
     save_config(out, dcfg)
     if ppo:
         which = "final" if cfg.controller == "result" else cfg.controller

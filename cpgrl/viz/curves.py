@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 
 import matplotlib
@@ -13,9 +12,11 @@ import numpy as np  # noqa: E402
 
 
 def read_episodes(path: str | Path) -> dict[str, np.ndarray]:
-    """Columns of an episodes.csv as float arrays (empty cells are NaN)."""
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
+    """Columns of an episodes.csv as float arrays (empty cells are NaN), read by
+    :func:`cpgrl.runs.read_rows`."""
+    from cpgrl.runs import read_rows
+
+    rows = read_rows(path)
     if not rows:
         raise ValueError(f"{path} has no episodes")
 
