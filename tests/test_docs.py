@@ -32,15 +32,12 @@ def test_the_pattern_finds_the_readmes_commands():
 
 def test_the_module_list_is_the_package():
     """docs/architecture.md lists every module of the package, and only existing files
-    (the recipes moved into cpgrl/recipes/ once and the list kept the old paths), each
-    with its length as wc -l counts it (13 of them had gone stale by 2026-12-19)."""
+    (the recipes moved into cpgrl/recipes/ once and the list kept the old paths). (Until
+    2026-12-22 it also listed each module's length, which every code edit had to update
+    and which said nothing of the design: dropped.)"""
     text = (ROOT / "docs" / "architecture.md").read_text()
-    listed = set(re.findall(r"^\| `([\w/]+\.py)` \| \d+ \|", text, re.M))
+    listed = set(re.findall(r"^\| `([\w/]+\.py)` \|", text, re.M))
     package = {p.relative_to(ROOT).as_posix() for p in (ROOT / "cpgrl").rglob("*.py")
                if p.name != "__init__.py" or p.parent.name == "cpgrl"}  # fmt: skip
     assert package - listed == set(), "modules missing from docs/architecture.md"
     assert {p for p in listed if not (ROOT / p).is_file()} == set(), "listed but absent"
-    lengths = {p: (int(n), len((ROOT / p).read_text().splitlines()))
-               for p, n in re.findall(r"^\| `([\w/]+\.py)` \| (\d+) \|", text, re.M)}  # fmt: skip
-    stale = {p: nn for p, nn in lengths.items() if nn[0] != nn[1]}
-    assert stale == {}, f"docs/architecture.md's lengths (listed, wc -l): {stale}"
