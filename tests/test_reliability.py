@@ -307,7 +307,7 @@ def test_compare_and_summarize_do_not_write_into_a_run(cut_run, tmp_path):
     before = snapshot(cut_run)
     with pytest.raises(SystemExit, match="holds a train.py run"):
         compare.main([str(cut_run), "--out", str(cut_run)])
-    with pytest.raises(SystemExit, match="inside a train.py run's folder"):
+    with pytest.raises(SystemExit, match="in a folder that holds a train.py run"):
         summarize.main([str(cut_run), "--json", str(cut_run / "summary.json")])
     assert snapshot(cut_run) == before
 

@@ -32,7 +32,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from cpgrl import runs as runs_reader  # noqa: E402
-from cpgrl.recipes.runfolder import recipe_of  # noqa: E402
+from cpgrl.recipes.runfolder import recipe_of, whose  # noqa: E402
 from cpgrl.recipes.summarize import runs_in  # noqa: E402
 from cpgrl.viz.curves import smooth  # noqa: E402
 
@@ -228,7 +228,7 @@ def _main(argv: list[str] | None = None) -> None:
     out = Path(args.out)
     held = recipe_of(out) if out.is_dir() else None
     if held is not None:  # compare.py writes comparison.* and curves.png into --out
-        raise SystemExit(f"compare.py: --out {out} holds a {held} run: give compare.py a "
+        raise SystemExit(f"compare.py: --out {out} holds {whose(held)}: give compare.py a "
                          "folder of its own")  # fmt: skip
     # an argument that is itself one run counts as its folder of runs (seed0 seed1 ... or a
     # glob of runs give one row, not a row per run)

@@ -143,6 +143,11 @@ def recipe_of(out: Path) -> str | None:
     return None
 
 
+def whose(held: str) -> str:
+    """``"a train.py run"``, or ``"another recipe's run"`` where the folder does not say."""
+    return f"a {held} run" if held in RECIPES.values() else "another recipe's run"
+
+
 def guard(out: Path, recipe: str) -> None:
     """Hold ``out`` (:func:`claim`: a running run refuses) and refuse it where it holds
     another recipe's run (``walk.py`` pointed at a training run's folder would overwrite
@@ -151,7 +156,7 @@ def guard(out: Path, recipe: str) -> None:
     claim(out)
     held = recipe_of(out)
     if held is not None and held != recipe:
-        raise RunError(f"{out} holds a {held} run, not a {recipe} one: give {recipe} another "
+        raise RunError(f"{out} holds {whose(held)}, not a {recipe} one: give {recipe} another "
                        "folder (hydra.run.dir=<new folder>) so that run stays as it is")  # fmt: skip
     if held is None:
         write_atomic(out / MARKER, recipe + "\n")
@@ -236,7 +241,7 @@ def _refuse_if_run(out: Path, resumable: bool, recipe: str | None = None) -> Non
     if found:
         held = recipe_of(out)
         if recipe is not None and held not in (None, recipe):
-            raise RunError(f"{out} holds a {held} run ({', '.join(found)}), not a {recipe} "
+            raise RunError(f"{out} holds {whose(held)} ({', '.join(found)}), not a {recipe} "
                            "one: give a new hydra.run.dir for this run")  # fmt: skip
         how = (f"continue it with resume=true hydra.run.dir={shlex.quote(str(out))} (a sweep: "
                "its own command with resume=auto), or give" if resumable
@@ -593,8 +598,9 @@ def start_run(out: Path, dcfg: DictConfig, schema: type, method: str,
         check_fresh(out, recipe=recipe)
         return cfg, dcfg, None, {}
     held = recipe_of(out)
-    if held is not None and recipe is not None and held != recipe:
-        raise RunError(f"{out} holds a {held} run, not a {recipe} one: resume it with "
+    if held in RECIPES.values() and recipe is not None and held != recipe:  # (unknown: the
+        # config's own check below says what is wrong with it)
+        raise RunError(f"{out} holds {whose(held)}, not a {recipe} one: resume it with "
                        f"{held}, or give {recipe} another folder")  # fmt: skip
     run_dcfg, changed = resumed_config(out, dcfg, resumable)
     check_config_file(out, schema)

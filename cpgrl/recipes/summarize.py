@@ -166,11 +166,11 @@ def _main(argv: list[str] | None = None) -> dict:
                     help="run folders to test the first walks against (rank_test)")  # fmt: skip
     args = ap.parse_args(argv)
     if args.json:  # never over a run's own files
-        from cpgrl.recipes.runfolder import recipe_of
+        from cpgrl.recipes.runfolder import recipe_of, whose
 
         held = recipe_of(Path(args.json).parent)
         if held is not None:
-            raise SystemExit(f"summarize.py: --json {args.json} is inside a {held} run's folder: "
+            raise SystemExit(f"summarize.py: --json {args.json} is in a folder that holds {whose(held)}: "
                              "write it elsewhere")  # fmt: skip
     found = [r for a in args.folders for r in runs_in(Path(a))]
     if not found:
