@@ -172,8 +172,7 @@ def one_line(proc, words: list[str]) -> tuple[bool, str]:
     return ok, f"rc {proc.returncode}: {line}"
 
 
-def folder_case(case: str, run: Path, damage, name: str, args: list[str], words: list[str],
-                restore: bool = True) -> None:  # fmt: skip
+def folder_case(case: str, run: Path, damage, name: str, args: list[str], words: list[str]) -> None:
     saved = files(run)
     damage(run)
     before = files(run)
@@ -182,12 +181,16 @@ def folder_case(case: str, run: Path, damage, name: str, args: list[str], words:
     unchanged = files(run) == before
     record("run-folder faults", case, ok and unchanged,
            detail + ("" if unchanged else " (the folder changed)"))  # fmt: skip
-    if restore:
-        for p in run.iterdir():
-            if p.is_file() and p.name not in saved and p.name != ".lock":
-                p.unlink()
-        for n, b in saved.items():
-            (run / n).write_bytes(b)
+    put_back(run, saved)
+
+
+def put_back(run: Path, saved: dict) -> None:
+    """The folder as :func:`files` saw it: files added since removed, the others rewritten."""
+    for p in run.iterdir():
+        if p.is_file() and p.name not in saved and p.name != ".lock":
+            p.unlink()
+    for n, b in saved.items():
+        (run / n).write_bytes(b)
 
 
 def run_folder_faults(tmp: Path) -> None:
@@ -269,11 +272,7 @@ def run_folder_faults(tmp: Path) -> None:
             except Exception as err:  # noqa: BLE001
                 ok, detail = False, f"{type(err).__name__}: {err}"
             record("run-folder faults", f"{tool}.py: {case}", ok, detail)
-            for p in run.iterdir():
-                if p.is_file() and p.name not in saved and p.name != ".lock":
-                    p.unlink()
-            for n, b in saved.items():
-                (run / n).write_bytes(b)
+            put_back(run, saved)
 
 
 # ----------------------------------------------------------------- the API

@@ -10,6 +10,7 @@ library receives the dataclasses (``OmegaConf.to_object``), never a ``DictConfig
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -55,11 +56,13 @@ class VideoConfig:
         check_int("video.height", self.height, 16, 4096)
         check_choice("video.format", self.format, ("gif", "mp4"))
         if self.enabled and self.format == "mp4":
-            import importlib.util
-
             if importlib.util.find_spec("imageio_ffmpeg") is None:
                 raise ValueError("video.format=mp4 needs imageio's ffmpeg plugin "
                                  "(pip install imageio-ffmpeg); use video.format=gif")  # fmt: skip
+
+
+# a walk.py run longer than an hour of simulated time is a typo (1e9 ran until killed)
+MAX_WALK_S = 3600.0
 
 
 @dataclass
@@ -89,10 +92,10 @@ class WalkRunConfig:
         check_run(self)
 
 
-# a walk.py run longer than an hour of simulated time is a typo (1e9 ran until killed)
-MAX_WALK_S = 3600.0
-
 LOGGER_BACKENDS = ("none", "csv", "tensorboard", "wandb", "mlflow")
+# the package each torchrl logger backend imports: checked with the config, before a run
+# folder is claimed (a refusal after it left a folder that neither a retry nor a resume took)
+LOGGER_MODULES = {"tensorboard": "tensorboard", "wandb": "wandb", "mlflow": "mlflow"}
 LoggerBackend = choice_enum("LoggerBackend", LOGGER_BACKENDS)
 
 
@@ -120,17 +123,10 @@ class LoggerConfig:
     def __post_init__(self):
         check_choice("logger.backend", self.backend, LOGGER_BACKENDS)
         check_choice("logger.wandb_mode", self.wandb_mode, ("offline", "online"))
-        import importlib.util
-
         module = LOGGER_MODULES.get(str(self.backend))
         if module is not None and importlib.util.find_spec(module) is None:
             raise ValueError(f"logger={self.backend} needs its package ({module} is not "
                              f"installed): pip install {module}, or choose logger=csv / none")  # fmt: skip
-
-
-# the package each torchrl logger backend imports: checked with the config, before a run
-# folder is claimed (a refusal after it left a folder that neither a retry nor a resume took)
-LOGGER_MODULES = {"tensorboard": "tensorboard", "wandb": "wandb", "mlflow": "mlflow"}
 
 
 @dataclass
@@ -152,6 +148,7 @@ class TrainRunConfig:
 
     def __post_init__(self):
         check_run(self)
+        check_in_box(self.actor.gains, self.actor.gain_box, "actor.gain_box")  # train clips to it
 
 
 @dataclass
@@ -170,6 +167,7 @@ class CMAESRunConfig:
 
     def __post_init__(self):
         check_run(self)
+        check_in_box(self.actor.gains, self.cmaes.bound, "cmaes.bound")  # CMA-ES searches in it
 
 
 @dataclass
@@ -225,25 +223,27 @@ MAX_SEED = 2**32 - 2
 
 def check_run(cfg) -> None:
     """What every recipe's config must satisfy beyond its parts' own checks: the seed's
-    range, the threads, the CPG's stability at the physics step, and (for the recipes that
-    learn gains in a box) initial gains inside that box."""
+    range, the resume value, the threads, the CPG's stability at the physics step."""
     check_int("seed", cfg.seed, 0, MAX_SEED)
-    if hasattr(cfg, "resume") and not (isinstance(cfg.resume, bool) or cfg.resume == "auto"):
-        raise ValueError(f"resume must be true, false or auto, got {cfg.resume!r}")
+    if hasattr(cfg, "resume"):
+        check_resume(cfg.resume)
     if hasattr(cfg, "torch_threads"):
         check_int("torch_threads", cfg.torch_threads, 1, 256)
     if hasattr(cfg, "cpg") and hasattr(cfg, "env"):
         cfg.cpg.check_step(cfg.env.physics.dt)
-    if hasattr(cfg, "algo") and cfg.actor.gains is not None:  # train.py clips to gain_box
-        _check_in_box(cfg.actor.gains, cfg.actor.gain_box, "actor.gain_box")
-    if hasattr(cfg, "cmaes") and cfg.actor.gains is not None:  # CMA-ES searches in its bound
-        _check_in_box(cfg.actor.gains, cfg.cmaes.bound, "cmaes.bound")
 
 
-def _check_in_box(gains, box: float, key: str) -> None:
-    """Initial gains outside the box the learner keeps them in would run one episode
-    unclipped and then be clipped without a word: refused instead."""
-    out = [f"a{i + 1}={g:g}" for i, g in enumerate(gains) if abs(float(g)) > box]
+def check_resume(value) -> None:
+    """``resume`` must be true, false or ``"auto"`` (:func:`cpgrl.recipes.runfolder.start_run`)."""
+    if not (isinstance(value, bool) or value == "auto"):
+        raise ValueError(f"resume must be true, false or auto, got {value!r}")
+
+
+def check_in_box(gains, box: float, key: str) -> None:
+    """Initial gains (``None``: a preset's, all inside) outside the box the learner keeps
+    them in would run one episode unclipped and then be clipped without a word: refused
+    instead."""
+    out = [f"a{i + 1}={g:g}" for i, g in enumerate(gains or []) if abs(float(g)) > box]
     if out:
         raise ValueError(f"actor.gains must lie in [-{box:g}, {box:g}] ({key}), the box the "
                          f"learner keeps them in; got {', '.join(out)}")  # fmt: skip
@@ -292,7 +292,33 @@ def to_dataclass(cfg: DictConfig):
     if bad:
         raise ValueError(f"unknown config keys {bad}: not in the schema "
                          f"{OmegaConf.get_type(cfg).__name__}; check the spelling")  # fmt: skip
-    return OmegaConf.to_object(cfg)
+    try:
+        return OmegaConf.to_object(cfg)
+    except ValueError as err:
+        raise ValueError(full_key(str(err), cfg)) from None
+
+
+def full_key(message: str, cfg: DictConfig) -> str:
+    """``message`` with its leading key as the user types it in ``cfg``: a part usable
+    alone names its own keys (``NGnetConfig``: ``ngnet.lam``), and inside a run's config
+    it sits deeper (``critic.ngnet.lam``). Unchanged where the key is already a full one,
+    or where its group stands at more than one place."""
+    head = message.split(" ", 1)[0]
+    group = head.split(".", 1)[0]
+    if "." not in head or group in cfg:
+        return message
+    places = []
+
+    def walk(node, prefix):
+        for k in node.keys():
+            child = node._get_node(k)
+            if isinstance(child, DictConfig):
+                if k == group:
+                    places.append(prefix)
+                walk(child, f"{prefix}{k}.")
+
+    walk(cfg, "")
+    return places[0] + message if len(places) == 1 else message
 
 
 register_configs()

@@ -8,11 +8,16 @@ gains (``result_gains``: the run's result, the best controller by the evaluation
 
 from __future__ import annotations
 
+import csv
+import io
 import json
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
 from omegaconf import OmegaConf
+
+log = logging.getLogger(__name__)
 
 CONTROLLERS = {"result": "result_gains", "final": "final_gains", "first_walk": "first_walk_gains"}
 
@@ -65,10 +70,6 @@ def read_rows(path: str | Path) -> list[dict[str, str]]:
             ``episode`` / ``batch`` column, or a row other than the last has the wrong
             number of cells, naming the file and the line.
     """
-    import csv
-    import io
-    import logging
-
     path = Path(path)
     try:
         text = path.read_text()
@@ -79,7 +80,7 @@ def read_rows(path: str | Path) -> list[dict[str, str]]:
                              "header): a damaged run; delete the run or resume it")  # fmt: skip
     lines = text.splitlines(keepends=True)
     if len(lines) > 1 and not lines[-1].endswith("\n"):
-        logging.getLogger(__name__).warning(
+        log.warning(
             "%s: its last line (%d) was cut while it was written; read without it", path, len(lines)
         )
         lines = lines[:-1]

@@ -226,7 +226,7 @@ def _main(argv: list[str] | None = None) -> None:
     ap.add_argument("--out", default="compare")
     args = ap.parse_args(argv)
     out = Path(args.out)
-    held = recipe_of(out) if out.is_dir() else None
+    held = recipe_of(out)
     if held is not None:  # compare.py writes comparison.* and curves.png into --out
         raise SystemExit(f"compare.py: --out {out} holds {whose(held)}: give compare.py a "
                          "folder of its own")  # fmt: skip

@@ -18,7 +18,7 @@ import hydra
 from omegaconf import DictConfig
 
 import cpgrl.config  # noqa: E402, F401  (registers the schemas with Hydra)
-from cpgrl import runs  # noqa: E402, F401
+from cpgrl import runs  # noqa: E402
 from cpgrl.cpg.feedback import FeedbackActor  # noqa: E402
 from cpgrl.recipes.runfolder import (  # noqa: E402
     dumps,

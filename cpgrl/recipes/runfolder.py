@@ -44,8 +44,6 @@ RECIPES = {"TrainRunConfig": "train.py", "CMAESRunConfig": "train_cmaes.py",
            "RobustnessRunConfig": "robustness.py"}  # fmt: skip
 _RECIPE_KEYS = {"algo": "train.py", "cmaes": "train_cmaes.py", "ppo": "train_ppo.py",
                 "battery": "robustness.py", "duration_s": "walk.py"}  # fmt: skip
-_METHOD_RECIPES = {"cpg_actor_critic": "train.py", "cpg_nac": "train.py",
-                   "cmaes": "train_cmaes.py"}  # fmt: skip
 MARKER = ".recipe"
 
 
@@ -92,10 +90,7 @@ def run_config(dcfg: DictConfig, schema: type | None = None):
             check_int("seed", OmegaConf.select(dcfg, "seed"), 0, MAX_SEED)
         return to_dataclass(dcfg if schema is None else typed(dcfg, schema))
     except (ValueError, OmegaConfBaseException) as err:
-        msg = str(err)
-        if msg.startswith("ngnet.") and "critic" in dcfg:  # as the user types it
-            msg = "critic." + msg
-        raise RunError(f"invalid config: {msg}") from None
+        raise RunError(f"invalid config: {err}") from None
 
 
 def run_folder() -> Path:
@@ -104,9 +99,9 @@ def run_folder() -> Path:
     Raises:
         RunError: ``hydra.run.dir`` (or ``hydra.sweep.dir``) is empty, which would put the
             run's files into the current directory."""
-    hc = HydraConfig.get()
     from hydra.types import RunMode
 
+    hc = HydraConfig.get()
     multirun = hc.mode == RunMode.MULTIRUN
     given = hc.sweep.dir if multirun else hc.run.dir
     if given is None or not str(given).strip():
@@ -135,9 +130,12 @@ def recipe_of(out: Path) -> str | None:
                 if key in keys:
                     return recipe
     summary = _read_json(out / "summary.json")
-    if summary is not None:
+    if summary is not None:  # the schema each method's runs are written with (cpgrl.runs)
+        from cpgrl.runs import SCHEMAS
+
         method = str(summary.get("method", ""))
-        return _METHOD_RECIPES.get(method, "train_ppo.py" if "ppo" in method else "another recipe")
+        schema = SCHEMAS.get(method, "PPORunConfig" if "ppo" in method else None)
+        return RECIPES.get(schema, "another recipe")
     if existing_run_files(out):
         return "another recipe"
     return None
@@ -256,10 +254,11 @@ def check_fresh(out: Path, resumable: bool = True, recipe: str | None = None) ->
     it as ``recipe``'s (:func:`guard`). ``resumable``: whether the refusal may suggest
     ``resume=true``."""
     _refuse_if_run(out, resumable, recipe)
-    claim(out)
+    if recipe is None:
+        claim(out)
+    else:
+        guard(out, recipe)  # claims it, and marks it as recipe's
     _refuse_if_run(out, resumable, recipe)
-    if recipe is not None:
-        guard(out, recipe)
 
 
 def _plain(node):
@@ -585,9 +584,12 @@ def start_run(out: Path, dcfg: DictConfig, schema: type, method: str,
     changes: the recipe prints its summary and does nothing more (no re-evaluation, no
     checkpoint rotated)."""
     from cpgrl import checkpoint
+    from cpgrl.config import check_resume
 
-    if not (isinstance(dcfg.resume, bool) or dcfg.resume == "auto"):
-        raise RunError(f"resume must be true, false or auto (got {dcfg.resume!r})")
+    try:  # read below before the config is validated (auto is decided here)
+        check_resume(dcfg.resume)
+    except ValueError as err:
+        raise RunError(str(err)) from None
     auto = dcfg.resume == "auto"
     if auto:  # decided here, once: the caller reads dcfg.resume after
         with open_dict(dcfg):
