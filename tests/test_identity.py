@@ -1,0 +1,66 @@
+"""The identity test (issue 31): the learner's cases of ``tests/identity.py`` (every
+preset of ``conf/algo`` and the flags they leave at their defaults, a fixed seed, a small
+budget, the real train.py recipe) reproduce, cell for cell, the episodes.csv and
+summary.json the learner wrote before it was rebuilt from parts. The oracle is the
+golden folder ``tests/data/identity/`` (written by ``python tests/identity.py OUT
+--golden`` on that earlier code); wall times and the run folder are the only cells left
+out. A change that is meant to move a number rewrites the golden files in its own commit
+and says why."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from identity import CASES, GOLDEN, ROOT  # noqa: E402
+
+UNTIMED = ("wall_s", "run_dir")
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    out = tmp_path_factory.mktemp("identity")
+    proc = subprocess.run([sys.executable, str(ROOT / "tests" / "identity.py"), str(out)],
+                          capture_output=True, text=True, timeout=600, cwd=ROOT)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out
+
+
+def _rows(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_episodes_identical_to_golden(runs, case):
+    golden, now = _rows(GOLDEN / case / "episodes.csv"), _rows(runs / case / "episodes.csv")
+    assert len(now) == len(golden)
+    columns = [c for c in golden[0] if c not in UNTIMED]
+    missing = [c for c in columns if c not in now[0]]
+    assert not missing, f"episodes.csv lost the columns {missing}"
+    for i, (g, n) in enumerate(zip(golden, now)):
+        diff = {c: (g[c], n[c]) for c in columns if g[c] != n[c]}
+        assert not diff, f"{case}: episode {i} differs (golden, now): {diff}"
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_summary_identical_to_golden(runs, case):
+    golden = json.loads((GOLDEN / case / "summary.json").read_text())
+    now = json.loads((runs / case / "summary.json").read_text())
+    for key in UNTIMED:
+        now.pop(key, None)
+    assert {k: now.get(k) for k in golden} == golden
+
+
+def test_cases_cover_every_preset():
+    """A preset added to conf/algo without an identity case would go unchecked."""
+    presets = {p.stem for p in (ROOT / "conf" / "algo").glob("*.yaml")}
+    covered = {o.split("=", 1)[1] for args in CASES.values() for o in args if o.startswith("algo=")}
+    covered.add("cpg_actor_critic")  # the default
+    assert presets <= covered, f"presets without an identity case: {sorted(presets - covered)}"
