@@ -8,7 +8,7 @@ The main pieces, importable from here::
     c = cpgrl.load_controller("outputs/train/<run>")  # a run's learned controller
 """
 
-from cpgrl.algos.cpg_actor_critic import AlgoConfig, CPGActorLoss, TrainState, build, train
+from cpgrl.algos.cpg_ac import AlgoConfig, CPGActorLoss, TrainState, build, train
 from cpgrl.algos.critics import CriticConfig, NGnetCritic
 from cpgrl.cpg.feedback import ActorConfig, FeedbackActor, make_actor_module
 from cpgrl.cpg.network import CPGConfig, MatsuokaCPG

@@ -17,7 +17,8 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
-from cpgrl.algos.cpg_actor_critic import AlgoConfig
+from cpgrl.algos.cpg_ac import EXPLORATIONS, UPDATES, AlgoConfig
+from cpgrl.algos.cpg_ac.config import from_legacy, is_legacy
 from cpgrl.algos.critics import CriticConfig
 from cpgrl.baselines.cmaes import CMAESConfig
 from cpgrl.baselines.ppo import PPOConfig
@@ -252,12 +253,36 @@ def check_in_box(gains, box: float, key: str) -> None:
 def register_configs() -> ConfigStore:
     """Store the schemas (idempotent); the yaml files in ``conf/`` build on them."""
     cs = ConfigStore.instance()
+    # the learner's parts: one group option per registered kind, typed by its dataclass
+    for group, registry in (("algo/exploration", EXPLORATIONS), ("algo/update", UPDATES)):
+        for kind, part in registry.items():
+            cs.store(group=group, name=kind, node=part.Config)
     cs.store(name="walk_schema", node=WalkRunConfig)
-    cs.store(name="train_schema", node=TrainRunConfig)
+    cs.store(name="train_schema", node=schema_node(TrainRunConfig))
     cs.store(name="cmaes_schema", node=CMAESRunConfig)
     cs.store(name="ppo_schema", node=PPORunConfig)
     cs.store(name="robustness_schema", node=RobustnessRunConfig)
     return cs
+
+
+def schema_node(schema: type) -> DictConfig:
+    """``schema`` as the typed node a config is merged into, its parts chosen by kind
+    (``AlgoConfig.PARTS``: ``algo.exploration``, ``algo.update``) left open (None): a
+    dataclass instance fills them with the default kinds' configs, into which another
+    kind's config would not merge. The chosen option (Hydra's group, or a saved
+    config's mapping) fills them; ``AlgoConfig`` types a mapping by its ``kind``."""
+    node = OmegaConf.structured(schema)
+
+    def walk(n):
+        parts = getattr(OmegaConf.get_type(n), "PARTS", ())
+        for key in n.keys():
+            if key in parts:
+                n[key] = None
+            elif isinstance(n._get_node(key), DictConfig):
+                walk(n._get_node(key))
+
+    walk(node)
+    return node
 
 
 def unknown_keys(cfg: DictConfig, prefix: str = "") -> list[str]:
@@ -278,8 +303,13 @@ def unknown_keys(cfg: DictConfig, prefix: str = "") -> list[str]:
 
 def typed(cfg: DictConfig, schema: type) -> DictConfig:
     """A plain config (a saved ``config.yaml``) merged into its typed ``schema``: types are
-    checked and unknown keys refused, as when Hydra composes it."""
-    return OmegaConf.merge(OmegaConf.structured(schema), cfg)
+    checked and unknown keys refused, as when Hydra composes it. A train.py folder written
+    before the learner had parts reads in today's layout (``cpg_ac.config.from_legacy``)."""
+    algo = cfg.get("algo") if isinstance(cfg, DictConfig) else None
+    if isinstance(algo, DictConfig) and is_legacy(algo):
+        cfg = cfg.copy()
+        cfg.algo = from_legacy(OmegaConf.to_container(algo, resolve=False))
+    return OmegaConf.merge(schema_node(schema), cfg)
 
 
 def to_dataclass(cfg: DictConfig):

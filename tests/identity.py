@@ -39,33 +39,39 @@ CASES = {
     "advantage_pair": ["algo=advantage_pair", "algo.episodes=8"],
     "batched8": ["algo=batched8", "algo.episodes=16"],
     "cpg_nac": ["algo=cpg_nac", "algo.episodes=8"],
-    "nac_compatible": ["algo=cpg_nac", "algo.nac_critic=compatible",
+    "nac_compatible": ["algo/update=compatible",
                        "algo.episodes_per_update=10", "algo.episodes=20"],  # fmt: skip
     # a walking start: the walk test passes, the result tracker ranks by the pushes, the
     # step, noise and episode length change after the first walk, the result settles
     "walking": ["actor=taga", "algo.episodes=12", "algo.step_after_walk=0.5",
-                "algo.noise_after_walk=0.5", "algo.episode_s_after_walk=2.0",
-                "algo.settle_after=2", "algo.result_every=2", "algo.noise_decay=0.9"],  # fmt: skip
+                "algo.exploration.after_walk=0.5", "algo.episode_s_after_walk=2.0",
+                "algo.settle_after=2", "algo.result_every=2", "algo.exploration.decay=0.9"],  # fmt: skip
     "walking_weaker": ["actor=taga", "algo=advantage", "algo.episodes=8",
                        "algo.result_rank=weaker", "algo.settle_after=2",
                        "algo.stop_when_settled=false"],  # fmt: skip
     # the flags the presets leave at their defaults
-    "dq_du_options": ["algo.episodes=8", "algo.noise_corr=0.5", "algo.optimizer=sgd",
-                      "algo.actor_lr=0.01", "algo.grad_normalize=sum", "algo.grad_at=policy",
+    "dq_du_options": ["algo.episodes=8", "algo.exploration.corr=0.5", "algo.update.optimizer=sgd",
+                      "algo.update.lr=0.01", "algo.update.normalize=sum", "algo.update.at=policy",
                       "algo.critic_warmup=2", "algo.episodes_per_update=2",
-                      "actor.learn_w_act=true", "algo.w_act_lr_scale=0.5",
+                      "actor.learn_w_act=true", "algo.update.w_act_lr_scale=0.5",
                       "critic=ngnet_full"],  # fmt: skip
     "nac_w_act": ["algo=cpg_nac", "algo.episodes=6", "actor.learn_w_act=true",
-                  "actor.w_act_entries=all", "algo.fisher_damping=0.01"],  # fmt: skip
+                  "actor.w_act_entries=all", "algo.update.fisher_damping=0.01"],  # fmt: skip
     "advantage_mirrored_action": ["algo=advantage", "algo.episodes=8", "algo.rollout_batch=2",
-                                  "algo.episodes_per_update=2", "algo.noise_antithetic=true",
-                                  "algo.grad_normalize=sum"],  # fmt: skip
+                                  "algo.episodes_per_update=2", "algo.exploration.antithetic=true",
+                                  "algo.update.normalize=sum"],  # fmt: skip
     "stop_on_walk": ["actor=taga", "algo.episodes=8", "algo.stop_on_walk=true"],
 }
 
 
 def run_case(name: str, out: Path) -> None:
     """One case through ``cpgrl.recipes.train.run``, composed as ``train.py`` composes it."""
+    run_train([*BASE, *CASES[name]], out)
+
+
+def run_train(overrides: list[str], out: Path) -> None:
+    """``train.py`` with ``overrides`` into the (existing, empty) folder ``out``, in this
+    process: Hydra composes the config as its command line would."""
     from hydra import compose, initialize_config_module
     from hydra.core.global_hydra import GlobalHydra
     from hydra.core.hydra_config import HydraConfig
@@ -75,7 +81,7 @@ def run_case(name: str, out: Path) -> None:
 
     GlobalHydra.instance().clear()
     with initialize_config_module(config_module="cpgrl.conf", version_base="1.3"):
-        cfg = compose("train", overrides=[*BASE, *CASES[name], f"hydra.run.dir={out}"],
+        cfg = compose("train", overrides=[*overrides, f"hydra.run.dir={out}"],
                       return_hydra_config=True)  # fmt: skip
         with open_dict(cfg):  # what Hydra's run sets up before a job: its output folder
             cfg.hydra.runtime.output_dir = str(out)

@@ -286,3 +286,15 @@ def test_a_load_perturbation_sets_the_hip_mass_at_its_time():
     assert masses == [48.0, 48.0, 48.0, 54.0]
     env.reset()
     assert mass() == 48.0
+
+
+def test_a_backend_missing_part_of_the_protocol_cannot_be_built():
+    """PhysicsBase is an ABC: a backend without ``advance`` fails at construction, naming
+    the method, not at the env's first step."""
+
+    class Partial(PhysicsBase):
+        def reset(self, idx, q, dq):
+            return np.ones(len(idx), dtype=bool)
+
+    with pytest.raises(TypeError, match="abstract method.*advance"):
+        Partial()

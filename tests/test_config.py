@@ -62,7 +62,7 @@ def test_sweep_presets_pick_their_launcher(preset, target):
 def test_batched_learner_preset_and_its_constraint():
     cfg = config.to_dataclass(load("train", ["algo=batched8"]))
     assert (cfg.algo.rollout_batch, cfg.algo.episodes_per_update) == (8, 8)
-    assert cfg.algo.actor_lr == 0.05
+    assert cfg.algo.update.lr == 0.05
     with pytest.raises(ValueError, match="rollout_batch"):
         config.to_dataclass(load("train", ["algo=batched8", "algo.episodes_per_update=4"]))
 
@@ -110,10 +110,21 @@ def test_world_options_compose():
     ("env.backend=nativ", "[bullet, native]"),
     ("env.reward.preset=gym", "[paper, locomotion]"),
     ("env.terrain.kind=hills", "[flat, slope, steps, uneven]"),
-    ("algo.name=ppo", "[cpg_actor_critic, cpg_nac]"),
     ("logger.backend=neptune", "[none, csv, tensorboard, wandb, mlflow]"),
 ])  # fmt: skip
 def test_a_choice_outside_its_enum_names_the_choices(override, choices):
     with pytest.raises(ConfigCompositionException) as err:
         load("train", [override])
     assert f"expected one of {choices}" in str(err.value.__cause__)
+
+
+def test_a_learner_part_outside_its_group_names_the_options():
+    """The learner's parts are group options (algo/update, algo/exploration): an unknown
+    one is refused listing the options, and a key of another kind's part naming the key."""
+    with pytest.raises(ConfigCompositionException) as err:
+        load("train", ["algo/update=ppo"])
+    assert "Available options in 'algo/update'" in str(err.value)
+    assert all(kind in str(err.value) for kind in ("dq_du", "natural", "compatible"))
+    with pytest.raises(ConfigCompositionException) as err:
+        load("train", ["algo/update=natural", "algo.update.lr=0.1"])
+    assert "Key 'lr' not in 'NaturalConfig'" in str(err.value.__cause__)

@@ -8,19 +8,16 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from cpgrl.algos.cpg_actor_critic import (
+from cpgrl.algos.cpg_ac import (
     AlgoConfig,
     CPGActorLoss,
     FlexorNoise,
     build,
-    compatible_step,
     exploration_policy,
-    fisher,
-    natural_step,
     result_score,
-    score,
     train,
 )
+from cpgrl.algos.cpg_ac.updates import compatible_step, fisher, natural_step, score
 from cpgrl.algos.critics import CriticConfig, NGnetCritic
 from cpgrl.cpg import matsuoka
 from cpgrl.cpg.feedback import ActorConfig, FeedbackActor
@@ -80,11 +77,18 @@ def test_noise_mirrors_flexor_and_extensor():
     assert out.std() > 0.2
 
 
-def small_run(tmp_episodes, seed=0, name="cpg_actor_critic", **kw):
-    kw = {"episodes_per_update": 2 if name == "cpg_nac" else 1, **kw}
+NATURAL = ("natural", "compatible")  # algo=cpg_nac's updates: a step in the Fisher metric
+
+
+def small_run(tmp_episodes, seed=0, update="dq_du", **kw):
+    """A short run; ``update``: its kind, or ``{kind: ..., its keys}``; the updates with a
+    torch optimiser step by Adam at 0.05."""
+    update = {"kind": update} if isinstance(update, str) else dict(update)
+    if update["kind"] not in NATURAL:
+        update = {"optimizer": "adam", "lr": 0.05, **update}
+    kw = {"episodes_per_update": 2 if update["kind"] in NATURAL else 1, **kw}
     algo = AlgoConfig(
-        name=name, episodes=tmp_episodes, optimizer="adam", actor_lr=0.05, eval_every=4,
-        eval_min_gap=100, **kw,
+        update=update, episodes=tmp_episodes, eval_every=4, eval_min_gap=100, **kw,
     )  # fmt: skip
     env = VirtualEnvConfig(episode_s=1.0)
     state = build(
@@ -98,38 +102,42 @@ def strip(history):
 
 
 # exploring in the gains in mirrored pairs (algo=advantage_gains's structure)
-MIRRORED_GAINS = {"actor_signal": "advantage", "exploration": "gains", "rollout_batch": 2,
-                  "episodes_per_update": 2, "noise_antithetic": True}  # fmt: skip
+MIRRORED_GAINS = {"update": "advantage", "exploration": {"kind": "gains", "antithetic": True},
+                  "rollout_batch": 2, "episodes_per_update": 2}  # fmt: skip
+PAIR = {**MIRRORED_GAINS, "update": "pair"}
 
 
 @pytest.mark.parametrize(
-    "name,kw",
+    "kw",
     [
-        ("cpg_actor_critic", {}),
-        ("cpg_nac", {}),
-        ("cpg_nac", {"nac_critic": "compatible", "nac_window": 9}),
-        ("cpg_actor_critic", {"actor_signal": "advantage", "step_after_walk": 0.3}),
-        ("cpg_actor_critic", {"actor_signal": "advantage", "exploration": "gains"}),
-        ("cpg_actor_critic", MIRRORED_GAINS),
-        ("cpg_actor_critic", {**MIRRORED_GAINS, "baseline": "pair"}),
+        {},
+        {"update": "natural"},
+        {"update": {"kind": "compatible", "window": 9}},
+        {"update": "advantage", "step_after_walk": 0.3},
+        {"update": "advantage", "exploration": {"kind": "gains"}},
+        MIRRORED_GAINS,
+        PAIR,
     ],
 )
-def test_resume_reproduces_the_uninterrupted_run(name, kw):
-    """Interrupted after 11 of 14 episodes (for cpg_nac mid-update: its Fisher sum, and
-    the compatible regression's episodes, are saved; with mirrored pairs after 10, the
-    last whole batch)."""
+def test_resume_reproduces_the_uninterrupted_run(kw):
+    """Interrupted after 11 of 14 episodes (for algo=cpg_nac's updates mid-update: its
+    Fisher sum, and the compatible regression's episodes, are saved; with mirrored pairs
+    after 10, the last whole batch)."""
     from cpgrl.gait import WalkCriterion
 
+    kind = kw.get("update", "dq_du")
+    kind = kind if isinstance(kind, str) else kind["kind"]
     crit = WalkCriterion(duration_s=1.0, window_s=0.5, min_touchdowns=0)
-    full, algo = small_run(14, name=name, **kw)
+    full, algo = small_run(14, **kw)
     whole = train(full, algo, crit)
-    part, algo3 = small_run(14, name=name, **kw)
+    part, algo3 = small_run(14, **kw)
     algo3.episodes = 11 - 11 % kw.get("rollout_batch", 1)
     train(part, algo3, crit)
     saved = part.state_dict()
-    assert (saved["fisher"] is not None) == (name == "cpg_nac")
-    assert len(saved["scores"]) == (9 if kw.get("nac_critic") else 0)
-    resumed, algo6 = small_run(14, seed=0, name=name, **kw)
+    assert (saved["update"].get("fisher") is not None) == (kind in NATURAL)
+    assert ("optimizer" in saved["update"]) == (kind not in NATURAL)
+    assert len(saved["update"].get("scores", [])) == (9 if kind == "compatible" else 0)
+    resumed, algo6 = small_run(14, seed=0, **kw)
     torch.manual_seed(123)  # the checkpoint, not the process, must fix the randomness
     resumed.load_state_dict(saved)
     out = train(resumed, algo6, crit)
@@ -139,9 +147,7 @@ def test_resume_reproduces_the_uninterrupted_run(name, kw):
 
 
 def test_gains_stay_in_the_box():
-    state, algo = small_run(3)
-    algo.actor_lr = 100.0
-    algo.optimizer = "sgd"
+    state, algo = small_run(3, update={"kind": "dq_du", "lr": 100.0, "optimizer": "sgd"})
     state.actor.config.gain_box = 0.7
     out = train(state, algo)
     assert max(abs(g) for g in out["final_gains"]) <= 0.7 + 1e-6
@@ -161,9 +167,9 @@ def test_learns_to_walk_from_small_random_gains():
 
 def _noise_free_run(rollout_batch: int, episodes_per_update: int = 3, episodes: int = 6):
     algo = AlgoConfig(
-        episodes=episodes, actor_lr=0.05, eval_every=10**9, eval_min_gap=10**12,
-        noise_sigma=0.0, noise_min=0.0, rollout_batch=rollout_batch,
-        episodes_per_update=episodes_per_update,
+        episodes=episodes, update={"kind": "dq_du", "lr": 0.05}, eval_every=10**9,
+        eval_min_gap=10**12, exploration={"kind": "action", "sigma": 0.0, "min": 0.0},
+        rollout_batch=rollout_batch, episodes_per_update=episodes_per_update,
     )  # fmt: skip
     env = VirtualEnvConfig(episode_s=0.6)
     # the raw action as critic input: without noise u - pi(S) would be 0 and teach nothing
@@ -257,7 +263,8 @@ def test_the_result_is_tracked_and_the_run_ends_when_it_settles(rank):
     from cpgrl.gait import WalkCriterion
 
     algo = AlgoConfig(episodes=200, eval_every=2, eval_min_gap=10**6, result_every=1000,
-                      settle_after=3, noise_sigma=0.05, actor_lr=1e-4, result_rank=rank)  # fmt: skip
+                      settle_after=3, exploration={"kind": "action", "sigma": 0.05},
+                      update={"kind": "dq_du", "lr": 1e-4}, result_rank=rank)  # fmt: skip
     state = build(VirtualEnvConfig(episode_s=0.5, backend="native"), CPGConfig(),
                   ActorConfig(preset="taga"), CriticConfig(), algo, seed=0)  # fmt: skip
     crit = WalkCriterion(duration_s=4.0, window_s=2.0, min_touchdowns=1)
@@ -302,19 +309,22 @@ def test_fisher_is_the_closed_form_of_the_linear_actor(learn_w_act):
 
 
 def test_the_natural_step_has_its_length_in_the_fisher_metric():
-    """dpsi = c F^-1 g with sqrt(dpsi^T F dpsi) = natural_step (no damping)."""
+    """dpsi = c F^-1 g with sqrt(dpsi^T F dpsi) = algo.update.step (no damping)."""
     actor = FeedbackActor(ActorConfig(preset="random_small", seed=2))
     td = fake_batch(t=40, seed=4)
     f = fisher(actor, td)
     g = torch.randn(8, dtype=torch.float64, generator=torch.Generator().manual_seed(5))
     actor.gains.grad = (-g).float()  # the loss gradient is minus the ascent direction
     before = actor.gains.detach().double().clone()
-    algo = AlgoConfig(name="cpg_nac", natural_step=0.07, fisher_damping=0.0)
-    natural_step(actor, f, algo)
+    algo = AlgoConfig(update={"kind": "natural", "step": 0.07, "fisher_damping": 0.0})
+    natural_step(actor, f, algo.update.step, algo.update.fisher_damping)
     d = actor.gains.detach().double() - before
     assert float(torch.sqrt(d @ f @ d)) == pytest.approx(0.07, rel=1e-4)
     nat = torch.linalg.solve(f, g)
     assert float(torch.nn.functional.cosine_similarity(d, nat, dim=0)) > 1 - 1e-5
+    # the natural step has no torch optimiser: an lr for it is refused, not ignored
+    with pytest.raises(ValueError, match="algo.update.lr does not apply to algo.update=natural"):
+        AlgoConfig(update={"kind": "natural", "lr": 0.05})
 
 
 def explored_batch(actor, t, seed, noise_seed, sigma):
@@ -347,15 +357,15 @@ def test_the_compatible_regression_recovers_a_linear_return():
     scores = [(a, float(a @ w_true + 3.0)) for a in feats]
     f = fisher(actor, fake_batch(t=30, seed=9))
     before = actor.gains.detach().double().clone()
-    compatible_step(actor, scores, f, AlgoConfig(name="cpg_nac", natural_step=0.05))
+    algo = AlgoConfig(update={"kind": "compatible", "step": 0.05, "window": 9})
+    compatible_step(actor, scores, f, algo.update.step)
     d = actor.gains.detach().double() - before
     assert float(torch.nn.functional.cosine_similarity(d, w_true, dim=0)) > 1 - 1e-5
     assert float(torch.sqrt(d @ f @ d)) == pytest.approx(0.05, rel=1e-4)
-    with pytest.raises(ValueError, match="nac_window"):
-        compatible_step(actor, scores[:8], f, AlgoConfig(name="cpg_nac"))
-    state, algo = small_run(4, name="cpg_nac", nac_critic="compatible")  # 2 episodes, 8 gains
-    with pytest.raises(ValueError, match="nac_window"):
-        train(state, algo)
+    with pytest.raises(ValueError, match="algo.update.window"):
+        compatible_step(actor, scores[:8], f, 0.1)
+    with pytest.raises(ValueError, match="algo.update.window"):  # 2 episodes, 8 gains
+        small_run(4, update="compatible")
 
 
 def test_correlated_noise_is_ar1_with_the_same_sigma():
@@ -383,7 +393,7 @@ def test_antithetic_noise_mirrors_the_first_half_of_the_batch():
     """A batch of 4: rollouts 2, 3 get exactly minus rollouts 0, 1's noise, drawn as
     sigma * randn(2, 6) from the generator (so each rollout's marginal is N(0, sigma^2));
     with corr the AR(1) state stays mirrored; a single step or an odd batch draws plain
-    noise; algo.noise_antithetic with an odd rollout_batch, or 1, is refused."""
+    noise; algo.exploration.antithetic with an odd rollout_batch, or 1, is refused."""
     noise, ref = FlexorNoise(0.5, seed=5, antithetic=True), torch.Generator().manual_seed(5)
     eps = noise(torch.zeros(4, 12))[:, 0::2]
     half = 0.5 * torch.randn(2, 6, generator=ref)
@@ -400,15 +410,15 @@ def test_antithetic_noise_mirrors_the_first_half_of_the_batch():
         noise(torch.zeros(3, 12))[:, 0::2], 0.5 * torch.randn(3, 6, generator=g)
     )
     with pytest.raises(ValueError, match="algo.rollout_batch"):
-        AlgoConfig(noise_antithetic=True, rollout_batch=3, episodes_per_update=3)
+        AlgoConfig(exploration={"antithetic": True}, rollout_batch=3, episodes_per_update=3)
     with pytest.raises(ValueError, match="algo.rollout_batch"):
-        AlgoConfig(noise_antithetic=True)
+        AlgoConfig(exploration={"antithetic": True})
     with pytest.raises(ValueError, match="critic_warmup"):
-        AlgoConfig(noise_antithetic=True, rollout_batch=2, episodes_per_update=2, critic_warmup=3)
+        AlgoConfig(exploration={"antithetic": True}, rollout_batch=2, episodes_per_update=2,
+                   critic_warmup=3)  # fmt: skip
     # the recipe's wiring: build() gives the batched rollout mirrored exploration
-    algo = AlgoConfig(
-        actor_signal="advantage", noise_antithetic=True, rollout_batch=2, episodes_per_update=2
-    )
+    algo = AlgoConfig(update={"kind": "advantage"}, exploration={"antithetic": True},
+                      rollout_batch=2, episodes_per_update=2)  # fmt: skip
     state = build(VirtualEnvConfig(backend="native", episode_s=0.2), CPGConfig(), ActorConfig(),
                   CriticConfig(), algo, seed=0)  # fmt: skip
     td = state.env.fast_rollout(exploration_policy(state.actor, state.noise), 10, until="all")
@@ -421,7 +431,7 @@ def test_the_advantage_is_the_critics_nstep_target_minus_its_value_at_the_mean()
     """A_t = sum_{k<n} gamma^k r_{t+k} + gamma^n Q(z_{t+n}) - Q(S_t, pi(S_t)), written out
     for a critic that is a known function (Q = 2 x the first scaled feature plus the sum
     of the exploration), bootstrapped past the end, and not past a terminal end."""
-    from cpgrl.algos.cpg_actor_critic import nstep_advantage
+    from cpgrl.algos.cpg_ac import nstep_advantage
 
     class KnownQ:
         def q(self, td):
@@ -454,7 +464,7 @@ def test_the_advantage_is_the_critics_nstep_target_minus_its_value_at_the_mean()
 def test_the_advantage_actor_ascends_the_score_weighted_by_the_advantage():
     """Gradient of CPGAdvantageLoss = -(1/T) sum_t A_t J_t^T eps_t / sigma^2 (closed form
     of the linear actor), so a positive advantage pulls the mean towards its noise."""
-    from cpgrl.algos.cpg_actor_critic import CPGAdvantageLoss
+    from cpgrl.algos.cpg_ac import CPGAdvantageLoss
 
     actor = FeedbackActor(ActorConfig(preset="random_small", seed=2))
     td, eps = explored_batch(actor, 9, seed=8, noise_seed=3, sigma=0.4)
@@ -488,27 +498,27 @@ def test_a_run_that_stopped_learns_nothing_more_when_resumed():
 
 
 def test_the_step_shrinks_once_the_first_walk_test_passes():
-    """algo.step_after_walk and algo.noise_after_walk: from Taga's gains the walk test
+    """algo.step_after_walk and algo.exploration.after_walk: from Taga's gains the walk test
     passes after episode 1; from then on the optimiser's lr is 0.01 x 0.25 and the noise's
     sigma 0.05 x 0.5, both in the saved state (a resumed run keeps them)."""
     from cpgrl.evaluate import EvalConfig
     from cpgrl.gait import WalkCriterion
 
     algo = AlgoConfig(episodes=3, eval_every=2, eval_min_gap=10**6, result_every=1000,
-                      noise_sigma=0.05, actor_lr=0.01, step_after_walk=0.25,
-                      noise_after_walk=0.5, noise_min=0.0, stop_when_settled=False)  # fmt: skip
+                      exploration={"sigma": 0.05, "after_walk": 0.5, "min": 0.0},
+                      update={"lr": 0.01}, step_after_walk=0.25,
+                      stop_when_settled=False)  # fmt: skip
     env = VirtualEnvConfig(episode_s=0.5, backend="native")
     state = build(env, CPGConfig(), ActorConfig(preset="taga"), CriticConfig(), algo, seed=0)
     crit = WalkCriterion(duration_s=4.0, window_s=2.0, min_touchdowns=1)
     out = train(state, algo, crit, EvalConfig(push_impulses_ns=[20.0], long_s=4.0))
     assert out["episodes_to_walk"] == 1
-    assert state.optimizer.param_groups[0]["lr"] == pytest.approx(0.0025)
-    assert state.noise.sigma == pytest.approx(0.025)  # algo.noise_after_walk, once
+    assert state.update.optimizer.param_groups[0]["lr"] == pytest.approx(0.0025)
+    assert state.noise.sigma == pytest.approx(0.025)  # algo.exploration.after_walk, once
     fresh = build(env, CPGConfig(), ActorConfig(preset="taga"), CriticConfig(), algo, seed=0)
     fresh.load_state_dict(state.state_dict())
-    assert fresh.step_scale == 0.25
     assert fresh.noise.sigma == pytest.approx(0.025)
-    assert fresh.optimizer.param_groups[0]["lr"] == pytest.approx(0.0025)
+    assert fresh.update.optimizer.param_groups[0]["lr"] == pytest.approx(0.0025)
 
 
 def test_training_episodes_lengthen_once_the_first_walk_test_passes():
@@ -548,35 +558,36 @@ def test_training_episodes_lengthen_once_the_first_walk_test_passes():
 
 
 def test_the_advantage_actor_trains_and_its_bad_combinations_are_refused():
-    """A short run with actor_signal=advantage logs |A| and moves the gains; white noise
+    """A short run with algo/update=advantage logs |A| and moves the gains; white noise
     only (its score is that of white noise), and cpg_nac's natural step is not combined
     with a projected W_act."""
-    state, algo = small_run(3, actor_signal="advantage")
+    state, algo = small_run(3, update="advantage")
     g0 = state.actor.gains.detach().clone()
     out = train(state, algo)
     assert all(m["advantage_mean"] > 0 for m in out["history"])
     assert not torch.equal(state.actor.gains.detach(), g0)
-    with pytest.raises(ValueError, match="algo.noise_corr"):
-        AlgoConfig(actor_signal="advantage", noise_corr=0.9)
-    with pytest.raises(ValueError, match="noise_sigma"):
-        AlgoConfig(actor_signal="advantage", noise_sigma=0.0)
+    with pytest.raises(ValueError, match="algo.exploration.corr"):
+        AlgoConfig(update={"kind": "advantage"}, exploration={"corr": 0.9})
+    with pytest.raises(ValueError, match="algo.exploration.sigma"):
+        AlgoConfig(update={"kind": "advantage"}, exploration={"sigma": 0.0})
     with pytest.raises(ValueError, match="w_act_entries=couplings"):
         build(VirtualEnvConfig(), CPGConfig(), ActorConfig(learn_w_act=True, w_act_entries="couplings"),
-              CriticConfig(), AlgoConfig(name="cpg_nac"), seed=0)  # fmt: skip
+              CriticConfig(), AlgoConfig(update={"kind": "natural"}), seed=0)  # fmt: skip
 
 
 def test_gain_exploration_runs_each_rollout_with_its_own_perturbed_gains():
-    """algo.exploration=gains: rollout j of a batch acts, step for step, exactly as the
+    """algo/exploration=gains: rollout j of a batch acts, step for step, exactly as the
     noise-free actor with the gains a + delta_j (batched-equals-looped: each perturbed
     rollout re-run alone with those gains); delta_j is held for the episode, drawn as
     sigma * randn(B, 8) from the noise's generator, mirrored across the batch's halves
-    with noise_antithetic; the critic's exploration input u - pi(S) is J_t delta_j; the
+    with algo.exploration.antithetic; the critic's exploration input u - pi(S) is J_t delta_j; the
     bootstrap step after episode j acts with a + delta_j too."""
-    from cpgrl.algos.cpg_actor_critic import GainNoise
+    from cpgrl.algos.cpg_ac import GainNoise
     from cpgrl.cpg.feedback import make_actor_module
 
-    algo = AlgoConfig(actor_signal="advantage", exploration="gains", noise_sigma=0.3,
-                      noise_antithetic=True, rollout_batch=4, episodes_per_update=4)  # fmt: skip
+    algo = AlgoConfig(update={"kind": "advantage"},
+                      exploration={"kind": "gains", "sigma": 0.3, "antithetic": True},
+                      rollout_batch=4, episodes_per_update=4)  # fmt: skip
     env_cfg = VirtualEnvConfig(backend="native", episode_s=0.3)
     state = build(env_cfg, CPGConfig(), ActorConfig(preset="taga"), CriticConfig(), algo, seed=3)
     assert isinstance(state.noise, GainNoise)
@@ -603,7 +614,7 @@ def test_gain_exploration_runs_each_rollout_with_its_own_perturbed_gains():
         )
     # the bootstrap step after episode j acts with a + delta_j, as its rollout did, and
     # draws nothing (the run's noise sequence does not depend on the batch size)
-    from cpgrl.algos.cpg_actor_critic import _bootstrap
+    from cpgrl.algos.cpg_ac.loop import _bootstrap
 
     policy = exploration_policy(state.actor, state.noise)
     before = state.noise.generator.get_state()
@@ -619,7 +630,7 @@ def test_the_gain_exploration_score_is_delta_over_sigma_squared():
     """With a trajectory's "gain_noise" delta, CPGAdvantageLoss's gradient in the gains is
     -(1/T) sum_t A_t delta / sigma^2 (the score of N(a, sigma^2 I) at a + delta); the
     combinations whose score would be wrong are refused up front."""
-    from cpgrl.algos.cpg_actor_critic import CPGAdvantageLoss, GainNoise
+    from cpgrl.algos.cpg_ac import CPGAdvantageLoss, GainNoise
 
     actor = FeedbackActor(ActorConfig(preset="random_small", seed=2))
     td = fake_batch(t=9, seed=8)
@@ -631,28 +642,29 @@ def test_the_gain_exploration_score_is_delta_over_sigma_squared():
     loss = CPGAdvantageLoss(actor, GainNoise(0.4, seed=0))(td)["loss_actor"]
     (grad,) = torch.autograd.grad(loss, actor.gains)
     torch.testing.assert_close(grad, -adv.mean() * delta / 0.4**2, rtol=1e-5, atol=1e-6)
-    with pytest.raises(ValueError, match="algo.noise_corr"):
-        AlgoConfig(exploration="gains", noise_corr=0.5)
-    with pytest.raises(ValueError, match="cpg_nac"):
-        AlgoConfig(name="cpg_nac", exploration="gains")
+    with pytest.raises(ValueError, match="algo.exploration.corr"):
+        AlgoConfig(exploration={"kind": "gains", "corr": 0.5})
+    with pytest.raises(ValueError, match="algo/update=natural"):
+        AlgoConfig(update={"kind": "natural"}, exploration={"kind": "gains"})
     with pytest.raises(ValueError, match="algo.exploration"):
-        AlgoConfig(exploration="weights")
+        AlgoConfig(exploration={"kind": "weights"})
     with pytest.raises(ValueError, match="W_act"):
         build(VirtualEnvConfig(), CPGConfig(), ActorConfig(learn_w_act=True), CriticConfig(),
-              AlgoConfig(actor_signal="advantage", exploration="gains"), seed=0)  # fmt: skip
+              AlgoConfig(update={"kind": "advantage"}, exploration={"kind": "gains"}),
+              seed=0)  # fmt: skip
 
 
 def test_the_pair_baseline_steps_by_the_pairs_return_difference():
-    """algo.baseline=pair: a mirrored pair (a + delta, a - delta) gives the gains the
+    """algo/update=pair: a mirrored pair (a + delta, a - delta) gives the gains the
     gradient -mean_t (G+_t - G-_t) delta / sigma^2 / k, G_t the discounted n-step reward
     sum (an untrained critic is 0: no bootstrap), the shorter (fallen) episode's G zero
     past its end and the mean over the longer; a pair that is not mirrored, and the
     combinations without mirrored gain noise, are refused."""
-    from cpgrl.algos.cpg_actor_critic import pair_backward
+    from cpgrl.algos.cpg_ac import pair_backward
 
-    algo = AlgoConfig(actor_signal="advantage", exploration="gains", noise_sigma=0.3, nstep=4,
-                      noise_antithetic=True, rollout_batch=2, episodes_per_update=2,
-                      baseline="pair")  # fmt: skip
+    algo = AlgoConfig(update={"kind": "pair"}, nstep=4,
+                      exploration={"kind": "gains", "sigma": 0.3, "antithetic": True},
+                      rollout_batch=2, episodes_per_update=2)  # fmt: skip
     state = build(VirtualEnvConfig(backend="native", episode_s=0.3), CPGConfig(),
                   ActorConfig(preset="taga"), CriticConfig(), algo, seed=1)  # fmt: skip
     state.noise.restart()
@@ -668,19 +680,22 @@ def test_the_pair_baseline_steps_by_the_pairs_return_difference():
 
     gp, gm = g(plus), g(minus) + [0.0] * 4
     d_mean = sum(a - b for a, b in zip(gp, gm)) / 10
-    state.pending = [(plus, None), (minus, None)]
     state.actor.gains.grad = None
-    size = pair_backward(state, algo, k=2)
+    size = pair_backward([(plus, None), (minus, None)], state.actor, state.critic,
+                         state.noise.sigma, algo.gamma, algo.nstep, k=2)  # fmt: skip
     want = -d_mean * delta / 0.3**2 / 2
     torch.testing.assert_close(state.actor.gains.grad, want.float(), rtol=1e-4, atol=1e-6)
     assert size == pytest.approx(sum(abs(a - b) for a, b in zip(gp, gm)) / 10 / 2, rel=1e-5)
-    state.pending = [(plus, None), (plus, None)]
     with pytest.raises(RuntimeError, match="-delta"):
-        pair_backward(state, algo, k=2)
-    for bad in ({"noise_antithetic": False}, {"exploration": "action"}, {"actor_signal": "dq_du"}):
-        with pytest.raises(ValueError, match="algo.baseline=pair"):
-            AlgoConfig(**{**MIRRORED_GAINS, "baseline": "pair", **bad})
-    state2, algo2 = small_run(4, **MIRRORED_GAINS, baseline="pair")
+        pair_backward([(plus, None), (plus, None)], state.actor, state.critic,
+                      state.noise.sigma, algo.gamma, algo.nstep, k=2)  # fmt: skip
+    for bad in ({"kind": "gains", "antithetic": False}, {"kind": "action", "antithetic": True}):
+        with pytest.raises(ValueError, match="algo/update=pair"):
+            AlgoConfig(**{**PAIR, "update": {"kind": "pair"}, "exploration": bad})
+    # the pair baseline is its own update: the advantage update has no baseline to choose
+    with pytest.raises(ValueError, match="algo.update.baseline does not apply"):
+        AlgoConfig(**{**MIRRORED_GAINS, "update": {"kind": "advantage", "baseline": "pair"}})
+    state2, algo2 = small_run(4, **PAIR)
     g0 = state2.actor.gains.detach().clone()
     out = train(state2, algo2)  # the whole loop: one step per pair, |A| on the pair's last
     assert [("advantage_mean" in m) for m in out["history"]] == [False, True, False, True]

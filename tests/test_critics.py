@@ -9,7 +9,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from cpgrl.algos.cpg_actor_critic import AlgoConfig, build, exploration_policy
+from cpgrl.algos.cpg_ac import AlgoConfig, build, exploration_policy
 from cpgrl.algos.critics import (
     Critic,
     CriticConfig,
@@ -135,7 +135,7 @@ def test_the_compiled_pass_equals_the_step_by_step_reference(terminated):
 def test_critic_td_error_falls_with_a_fixed_actor():
     """Taga's gains, the actor held fixed: the critic's TD error falls as it learns
     (measured: 0.09 in the first episodes, 0.035 after 25)."""
-    algo = AlgoConfig(episodes=1, noise_sigma=0.3, gamma=0.9)
+    algo = AlgoConfig(episodes=1, exploration={"kind": "action", "sigma": 0.3}, gamma=0.9)
     state = build(VirtualEnvConfig(episode_s=2.0), CPGConfig(), ActorConfig(preset="taga"),
                   CriticConfig(features=REDUCED_DELTA), algo, seed=0)  # fmt: skip
     policy = exploration_policy(state.actor, state.noise)

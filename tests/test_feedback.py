@@ -119,20 +119,22 @@ def test_couplings_only_keeps_each_oscillators_own_weights_and_the_bound():
 
 
 def test_w_act_gets_its_own_step_size():
-    """algo.w_act_lr_scale: the optimiser's W_act group steps at actor_lr x the scale (SGD:
+    """algo.update.w_act_lr_scale: the optimiser's W_act group steps at lr x the scale (SGD:
     the change is exactly lr x scale x the gradient)."""
-    from cpgrl.algos.cpg_actor_critic import AlgoConfig, build
+    from cpgrl.algos.cpg_ac import AlgoConfig, build
     from cpgrl.algos.critics import CriticConfig
     from cpgrl.cpg.network import CPGConfig
     from cpgrl.envs.virtual import VirtualEnvConfig
 
-    algo = AlgoConfig(optimizer="sgd", actor_lr=0.1, w_act_lr_scale=0.01)
+    algo = AlgoConfig(
+        update={"kind": "dq_du", "optimizer": "sgd", "lr": 0.1, "w_act_lr_scale": 0.01}
+    )
     state = build(VirtualEnvConfig(backend="native"), CPGConfig(), ActorConfig(learn_w_act=True),
                   CriticConfig(), algo, seed=0)  # fmt: skip
     a = state.actor
     g0 = a.gains.detach().clone()
     a.gains.grad = torch.ones(8)
     a.w_act.grad = torch.ones(12, 12)
-    state.optimizer.step()
+    state.update.optimizer.step()
     torch.testing.assert_close(a.gains.detach(), g0 - 0.1)
     torch.testing.assert_close(a.w_act.detach(), torch.full((12, 12), -0.001))

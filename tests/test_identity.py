@@ -42,8 +42,12 @@ def test_episodes_identical_to_golden(runs, case):
     golden, now = _rows(GOLDEN / case / "episodes.csv"), _rows(runs / case / "episodes.csv")
     assert len(now) == len(golden)
     columns = [c for c in golden[0] if c not in UNTIMED]
+    # a column the case never filled (an update's metric another update reports) may go:
+    # the header now lists the run's own metric names; a column with a number may not
     missing = [c for c in columns if c not in now[0]]
-    assert not missing, f"episodes.csv lost the columns {missing}"
+    lost = [c for c in missing if any(g[c] != "" for g in golden)]
+    assert not lost, f"episodes.csv lost the columns {lost}"
+    columns = [c for c in columns if c not in missing]
     for i, (g, n) in enumerate(zip(golden, now)):
         diff = {c: (g[c], n[c]) for c in columns if g[c] != n[c]}
         assert not diff, f"{case}: episode {i} differs (golden, now): {diff}"
@@ -64,3 +68,41 @@ def test_cases_cover_every_preset():
     covered = {o.split("=", 1)[1] for args in CASES.values() for o in args if o.startswith("algo=")}
     covered.add("cpg_actor_critic")  # the default
     assert presets <= covered, f"presets without an identity case: {sorted(presets - covered)}"
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_a_config_from_before_the_parts_reads_as_its_case(runs, case):
+    """The golden config.yaml of each case (the flat algo the old code wrote) types, through
+    the one reader of saved configs, to the same run config as the case's config.yaml
+    today: an old run folder replays (walk.py from_run=, load_controller) as the learner
+    it was."""
+    from omegaconf import OmegaConf
+
+    from cpgrl.config import TrainRunConfig, to_dataclass, typed
+
+    def read(path):
+        return to_dataclass(typed(OmegaConf.load(path), TrainRunConfig))
+
+    old = OmegaConf.load(GOLDEN / case / "config.yaml")
+    assert "actor_signal" in old.algo  # the flat layout
+    assert read(GOLDEN / case / "config.yaml") == read(runs / case / "config.yaml")
+
+
+def test_an_old_run_replays_but_does_not_resume(tmp_path):
+    """A folder of the old layout: load_controller gives its result's gains; resume is
+    refused in one line that says why and what does work."""
+    import shutil
+
+    import cpgrl
+
+    run = tmp_path / "old"
+    shutil.copytree(GOLDEN / "walking", run)
+    summary = json.loads((run / "summary.json").read_text())
+    controller = cpgrl.load_controller(run)
+    assert list(controller.actor.gains) == summary["result_gains"]
+    assert controller.env.episode_s == 1.5  # the run's own env, from its old config.yaml
+    proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "train.py"), "resume=true",
+                           f"hydra.run.dir={run}"], capture_output=True, text=True, timeout=300,
+                          cwd=ROOT)  # fmt: skip
+    assert proc.returncode != 0
+    assert "written before the learner had parts" in proc.stderr and "Traceback" not in proc.stderr

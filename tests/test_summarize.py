@@ -141,9 +141,9 @@ def test_reproduce_lists_runnable_commands():
     (Hydra's compose API with the recipe's config, as its @hydra.main does); an unknown
     step is refused."""
     sys.path.insert(0, str(ROOT / "experiments"))
+    import reproduce
     from hydra import compose, initialize_config_module
 
-    import reproduce
     from cpgrl.config import register_configs
 
     register_configs()
@@ -176,7 +176,7 @@ def test_reproduce_lists_runnable_commands():
     assert not reproduce.finished({"results": [*ok["results"][:-1], {"command": cmds[-1], "rc": 1}]},
                                   "advantage")  # fmt: skip
     changed = [
-        {"command": [*c, "algo.actor_lr=0.2"], "rc": 0} for c in cmds
+        {"command": [*c, "algo.update.lr=0.2"], "rc": 0} for c in cmds
     ]  # the step's commands moved on
     assert not reproduce.finished({"results": changed}, "advantage")
     assert not reproduce.finished(None, "advantage")

@@ -205,12 +205,12 @@ def test_resume_auto_finishes_a_sweep_interrupted_part_way(tmp_path):
 def test_resume_refuses_changed_keys_and_changes_nothing(tmp_path):
     assert train([*TINY, "algo.episodes=2", f"hydra.run.dir={tmp_path}"]).returncode == 0
     before = snapshot(tmp_path)
-    proc = train(["resume=true", "algo.actor_lr=0.5", "algo.optimizer=sgd",
+    proc = train(["resume=true", "algo.update.lr=0.5", "algo.update.optimizer=sgd",
                   "critic.ngnet.max_units=7", f"hydra.run.dir={tmp_path}"])  # fmt: skip
     assert proc.returncode != 0
     msg = proc.stderr.strip().splitlines()[-1]
-    assert "algo.actor_lr (0.03 in the run, 0.5 given)" in msg
-    assert "algo.optimizer ('adam' in the run, 'sgd' given)" in msg
+    assert "algo.update.lr (0.03 in the run, 0.5 given)" in msg
+    assert "algo.update.optimizer ('adam' in the run, 'sgd' given)" in msg
     assert "critic.ngnet.max_units (100 in the run, 7 given)" in msg
     assert "Traceback" not in proc.stderr
     assert snapshot(tmp_path) == before  # config.yaml, logs, checkpoint: untouched
@@ -457,8 +457,10 @@ def test_a_run_saved_before_a_key_existed_resumes(tmp_path):
 
     from cpgrl.recipes.runfolder import RunError, resumed_config
 
-    (tmp_path / "config.yaml").write_text("algo:\n  name: cpg_nac\n  episodes: 3000\nseed: 6\n")
-    current = OmegaConf.create({"algo": {"name": "cpg_nac", "episodes": 3000,
+    (tmp_path / "config.yaml").write_text(
+        "algo:\n  update:\n    kind: natural\n  episodes: 3000\nseed: 6\n"
+    )
+    current = OmegaConf.create({"algo": {"update": {"kind": "natural"}, "episodes": 3000,
                                          "step_after_walk": 1.0}, "seed": 6})  # fmt: skip
     cfg, changed = resumed_config(tmp_path, current, ("algo.episodes",), ["algo=cpg_nac", "seed=6"])
     assert changed == {} and OmegaConf.select(cfg, "algo.step_after_walk") is None
@@ -466,5 +468,5 @@ def test_a_run_saved_before_a_key_existed_resumes(tmp_path):
     with pytest.raises(RunError, match="algo.step_after_walk"):
         resumed_config(tmp_path, current, ("algo.episodes",), ["algo.step_after_walk=0.3"])
     with pytest.raises(RunError, match="differ from it: algo "):  # the group itself changed
-        current.algo.name = "cpg_actor_critic"
+        current.algo.update = {"kind": "dq_du"}
         resumed_config(tmp_path, current, ("algo.episodes",), ["algo=cpg_actor_critic"])

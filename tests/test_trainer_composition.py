@@ -9,7 +9,7 @@ import torch
 from torchrl.collectors import Collector
 from torchrl.trainers import Trainer
 
-from cpgrl.algos.cpg_actor_critic import (
+from cpgrl.algos.cpg_ac import (
     AlgoConfig,
     CPGActorLoss,
     build,
@@ -24,7 +24,11 @@ FEATURES = ["hip_z", "hip_vel", "theta", "dtheta", "contact", "action_delta_flex
 
 
 def test_runs_under_torchrl_trainer():
-    algo = AlgoConfig(episodes=1, optimizer="adam", actor_lr=0.05, noise_sigma=0.5)
+    algo = AlgoConfig(
+        episodes=1,
+        update={"kind": "dq_du", "optimizer": "adam", "lr": 0.05},
+        exploration={"kind": "action", "sigma": 0.5},
+    )
     state = build(VirtualEnvConfig(episode_s=0.6), CPGConfig(), ActorConfig(seed=2),
                   CriticConfig(features=FEATURES), algo, seed=2)  # fmt: skip
     env, actor, critic = state.env, state.actor, state.critic
@@ -34,10 +38,10 @@ def test_runs_under_torchrl_trainer():
                           trajs_per_batch=1, traj_format="cat")  # fmt: skip
     loss = CPGActorLoss(actor, critic)
     trainer = Trainer(collector=collector, total_frames=n_episodes * steps, frame_skip=1,
-                      optim_steps_per_batch=1, loss_module=loss, optimizer=state.optimizer,
+                      optim_steps_per_batch=1, loss_module=loss, optimizer=state.update.optimizer,
                       clip_grad_norm=False, progress_bar=False)  # fmt: skip
     seen, shadow = [], copy.deepcopy(actor)
-    shadow_opt = torch.optim.Adam(shadow.parameters(), lr=algo.actor_lr)
+    shadow_opt = torch.optim.Adam(shadow.parameters(), lr=algo.update.lr)
 
     def critic_hook(batch):
         # phase 1's critic pass, then what the actor step must be on this same episode

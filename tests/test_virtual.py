@@ -288,7 +288,7 @@ def test_fast_rollout_is_torchrls_rollout(backend):
     """The learner's fast rollout equals env.rollout to the bit: one env with the noisy
     exploration policy until it falls or ends, and a batch of two (one falls at 0.27 s)
     run until both are done, the fallen one frozen by partial steps."""
-    from cpgrl.algos.cpg_actor_critic import FlexorNoise, exploration_policy
+    from cpgrl.algos.cpg_ac import FlexorNoise, exploration_policy
     from cpgrl.cpg.matsuoka import TAGA_GAINS
 
     cfg = VirtualEnvConfig(episode_s=1.0, backend=backend)

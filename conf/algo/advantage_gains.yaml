@@ -1,18 +1,18 @@
-# The CPG-actor-critic with the likelihood-ratio actor exploring in the gains
-# (cpgrl.algos.cpg_actor_critic.AlgoConfig, actor_signal=advantage, exploration=gains): each
-# rollout runs the gains a + delta, delta ~ N(0, 0.5^2 I_8) held for the episode, in mirrored
-# pairs (a + delta, a - delta side by side, one actor step per pair); the NGnet critic learns
-# the 40-step return (1.2 s) and serves as the baseline; Adam step 0.4, x 0.1 once the walk
-# test first passes. Chosen by the screen in docs/learning.md ("Exploring in the gains").
+# The CPG-actor-critic with the likelihood-ratio actor exploring in the gains: each rollout
+# runs the gains a + delta, delta ~ N(0, 0.5^2 I_8) held for the episode, in mirrored pairs
+# (a + delta, a - delta side by side, one actor step per pair); the NGnet critic learns the
+# 40-step return (1.2 s) and serves as the baseline; Adam step 0.4, x 0.1 once the walk test
+# first passes. Chosen by the screen in docs/learning.md ("Exploring in the gains").
 #   python experiments/train.py algo=advantage_gains
-name: cpg_actor_critic
-episodes: 3000
-actor_signal: advantage
-exploration: gains
-noise_sigma: 0.5
+defaults:
+  - exploration: gains
+  - update: advantage
+  - _self_
+exploration:
+  antithetic: true
+update:
+  lr: 0.4
 rollout_batch: 2
 episodes_per_update: 2
-noise_antithetic: true
 nstep: 40
-actor_lr: 0.4
 step_after_walk: 0.1

@@ -1,21 +1,20 @@
-# algo=advantage_gains with the pair's mean return as the baseline
-# (cpgrl.algos.cpg_actor_critic.AlgoConfig, baseline=pair): each mirrored pair (a + delta,
-# a - delta) steps the gains by mean_t (G_t^+ - G_t^-) delta / sigma^2, G_t the 40-step
-# return the critic bootstraps; the pair's mean is even in delta, a zero-mean baseline,
-# which the critic's V(S_t) is not. Measured in docs/learning.md ("A zero-mean baseline").
-# Its result (the controller a run returns) is ranked by the weaker of the two push
-# directions first (result_rank=weaker; only which controller is kept changes).
+# algo=advantage_gains with the pair's mean return as the baseline (algo/update=pair): each
+# mirrored pair (a + delta, a - delta) steps the gains by mean_t (G_t^+ - G_t^-) delta /
+# sigma^2, G_t the 40-step return the critic bootstraps; the pair's mean is even in delta, a
+# zero-mean baseline, which the critic's V(S_t) is not. Measured in docs/learning.md ("A
+# zero-mean baseline"). Its result (the controller a run returns) is ranked by the weaker of
+# the two push directions first (result_rank=weaker; only which controller is kept changes).
 #   python experiments/train.py algo=advantage_pair
-name: cpg_actor_critic
-episodes: 3000
-actor_signal: advantage
-exploration: gains
-baseline: pair
-noise_sigma: 0.5
+defaults:
+  - exploration: gains
+  - update: pair
+  - _self_
+exploration:
+  antithetic: true
+update:
+  lr: 0.4
 rollout_batch: 2
 episodes_per_update: 2
-noise_antithetic: true
 nstep: 40
-actor_lr: 0.4
 step_after_walk: 0.1
 result_rank: weaker

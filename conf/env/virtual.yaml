@@ -1,7 +1,3 @@
-# The virtual system (cpgrl.envs.virtual.VirtualEnvConfig): 1 ms physics, u held 30 ms.
-physics:
-  dt: 0.001
-n_substeps: 30
-episode_s: 5.0
-fall_height: 0.7
-init_noise: 0.0
+# The virtual system (cpgrl.envs.virtual.VirtualEnvConfig): 1 ms physics, u held 30 ms, 5 s
+# episodes. Every value is the dataclass's default (one place: edit it there); override any
+# on the command line, e.g. env.backend=native env.episode_s=10.

@@ -18,5 +18,5 @@ hydra:
     params:
       seed: 0,1,2,3,4,5,6,7,8,9
   sweep:
-    dir: multirun/learning/${algo.name}_${env.backend}
+    dir: multirun/learning/${hydra:runtime.choices.algo}_${env.backend}
     subdir: seed${seed}

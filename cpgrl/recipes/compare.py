@@ -36,30 +36,49 @@ from cpgrl.recipes.runfolder import recipe_of, whose  # noqa: E402
 from cpgrl.recipes.summarize import runs_in  # noqa: E402
 from cpgrl.viz.curves import smooth  # noqa: E402
 
-CONTROL_DT = 0.03  # s per RL step of the default virtual system (PPO rows are per frame)
+CONTROL_DT = 0.03  # s per RL step of the default virtual system, for runs that did not record theirs
+
+
+def variant(summary: dict, cfg) -> str:
+    """A train.py run's parts, ``"<update>/<exploration>"``: summary.json's ``variant``,
+    or for a run written before the learner had parts, read from the flags its
+    config.yaml had then (``algo.actor_signal``, ``algo.baseline``, ``algo.exploration``)."""
+    if summary.get("variant"):
+        return str(summary["variant"])
+    from omegaconf import OmegaConf
+
+    def old(key, default):
+        return default if cfg is None else OmegaConf.select(cfg, f"algo.{key}", default=default)
+
+    update = "natural" if summary.get("method") == "cpg_nac" else "dq_du"
+    if old("actor_signal", "dq_du") == "advantage":
+        update = "pair" if old("baseline", "critic") == "pair" else "advantage"
+    elif old("nac_critic", "ngnet") == "compatible":
+        update = "compatible"
+    exploration = old("exploration", "action")
+    return f"{update}/{exploration if isinstance(exploration, str) else 'action'}"
 
 
 def label(summary: dict, run: Path | None = None) -> str:
     """The method's row name: PPO's carries its reward when it is not the paper's, a
-    train.py run its actor signal when it is the likelihood-ratio one (read from its
-    config.yaml, as is ``algo.name`` for a summary written before it named it)."""
+    train.py run the parts that are not the paper's (its :func:`variant`) and a longer
+    episode after the first walk (from its config.yaml)."""
     method = summary.get("method", "cpg_actor_critic")
-    if (
-        method in ("cpg_actor_critic", "cpg_nac")
-        and run is not None
-        and (run / "config.yaml").is_file()
-    ):
-        from omegaconf import OmegaConf
+    if method in ("cpg_actor_critic", "cpg_nac"):
+        cfg = None
+        if run is not None and (run / "config.yaml").is_file():
+            from omegaconf import OmegaConf
 
-        cfg = OmegaConf.load(run / "config.yaml")
-        method = str(OmegaConf.select(cfg, "algo.name", default=method))
-        if OmegaConf.select(cfg, "algo.actor_signal", default="dq_du") == "advantage":
-            method = f"{method} (advantage actor)"  # the likelihood-ratio variant
-        if OmegaConf.select(cfg, "algo.exploration", default="action") == "gains":
+            cfg = OmegaConf.load(run / "config.yaml")
+        update, exploration = variant(summary, cfg).split("/")
+        if update in ("advantage", "pair"):
+            method = f"{method} (advantage actor)"  # the likelihood-ratio variants
+        if exploration == "gains":
             method = f"{method} (exploring in the gains)"
-        if OmegaConf.select(cfg, "algo.baseline", default="critic") == "pair":
+        if update == "pair":
             method = f"{method} (pair baseline)"
-        long_s = float(OmegaConf.select(cfg, "algo.episode_s_after_walk", default=0.0) or 0.0)
+        long_s = 0.0 if cfg is None else float(
+            OmegaConf.select(cfg, "algo.episode_s_after_walk", default=0.0) or 0.0)  # fmt: skip
         if long_s > 0:
             method = f"{method} ({long_s:g} s episodes after the first walk)"
     reward = summary.get("reward", "paper")
@@ -70,10 +89,12 @@ def read_run(run: Path) -> dict:
     """Per-run curves (against episodes, frames, wall seconds) and walk numbers."""
     rows = runs_reader.read_episodes(run)  # a damaged file: RunFolderError, naming it
     summary = runs_reader.read_summary(run, missing_ok=True)
+    # the run's own control interval (a run written before it was recorded: 30 ms)
+    dt = float(summary.get("control_interval_s") or CONTROL_DT)
     if "batch" in (rows[0] if rows else {}):  # PPO: one row per collector batch
         ep = np.array([float(r["episodes"]) for r in rows])
         frames = np.array([float(r["frames"]) for r in rows])
-        sim = frames * float(summary.get("control_interval_s", CONTROL_DT))
+        sim = frames * dt
         length = np.array([float(r["mean_episode_length_s"] or "nan") for r in rows])
         ret = np.array([float(r.get("mean_episode_return") or "nan") for r in rows])
         wall = np.array([float(r["wall_s"]) for r in rows])  # since the start, rollouts included
@@ -85,14 +106,14 @@ def read_run(run: Path) -> dict:
         ret = smooth(np.array([float(r.get("return") or "nan") for r in rows]), 20)
         ep = np.arange(1, len(rows) + 1, dtype=float)
         sim = np.cumsum(raw)
-        frames = np.round(sim / CONTROL_DT)
+        frames = np.round(sim / dt)
         wall = np.cumsum([float(r["wall_s"]) for r in rows])
         first = next((i for i, r in enumerate(rows) if r.get("eval_walks") == "True"), None)
         to_walk = None if first is None else first + 1
     at = (lambda x: None) if first is None else (lambda x: float(x[first]))  # noqa: E731
     return {
         "method": label(summary, run), "reward": summary.get("reward", "paper"),
-        "control_dt": float(summary.get("control_interval_s", CONTROL_DT)),
+        "control_dt": dt,
         "seed": summary.get("seed"), "episodes": ep, "frames": frames,
         "sim_s": sim, "wall_s": wall, "length": length, "return": ret,
         "episodes_to_walk": to_walk, "frames_to_walk": at(frames), "sim_s_to_walk": at(sim),

@@ -305,9 +305,11 @@ def resumed_config(out: Path, current: DictConfig, resumable: tuple[str, ...],
     if not text.strip() or not isinstance(saved, DictConfig) or not len(saved):
         what = "empty" if not text.strip() else "not a mapping of config keys"
         raise RunError(f"cannot resume: {path} is {what}{_restore_hint(out)}")
+    _refuse_legacy(out, saved)
     changed, refused = {}, []
     for ov in command_overrides() if overrides is None else overrides:
-        key = ov.split("=", 1)[0].lstrip("+~")
+        # a group override (algo/update=natural) selects the node at its package (algo.update)
+        key = ov.split("=", 1)[0].lstrip("+~").replace("/", ".")
         if key == "resume" or key.startswith("hydra"):
             continue
         new = _plain(OmegaConf.select(current, key, default=None))
@@ -327,6 +329,19 @@ def resumed_config(out: Path, current: DictConfig, resumable: tuple[str, ...],
     for key, (_, new) in changed.items():
         OmegaConf.update(saved, key, new, merge=False)
     return saved, changed
+
+
+def _refuse_legacy(out: Path, saved: DictConfig) -> None:
+    """A train.py run written before the learner had parts (a flat ``algo``) reads, and
+    its controllers replay, but its checkpoint is not today's ``TrainState``."""
+    from cpgrl.algos.cpg_ac.config import LEGACY_KEYS, is_legacy
+
+    algo = saved.get("algo")
+    if isinstance(algo, DictConfig) and is_legacy(algo):
+        key = next(k for k in algo if k in LEGACY_KEYS)
+        raise RunError(f"cannot resume: {out} was written before the learner had parts (its "
+                       f"config.yaml has the flat algo.{key}); its controllers replay "
+                       f"(walk.py from_run={out}), but only the cpgrl that wrote it continues it")  # fmt: skip
 
 
 def _restore_hint(out: Path) -> str:

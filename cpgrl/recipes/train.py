@@ -12,7 +12,7 @@ the result's gait video where the backend takes one), checkpoint.pt (every algo.
 statistics, optimiser, RNG states, episode counter, history, the result so far; the one
 before it is kept as checkpoint.prev.pt), learning_curves.png, and a folder of walk.py's
 pictures and video for each controller: result/ (the run's result: the best controller
-by the walk test and the pushes, see cpgrl.algos.cpg_actor_critic.AlgoConfig),
+by the walk test and the pushes, see cpgrl.algos.cpg_ac.result),
 first_walk/ (the first that passed the walk test) and final/ (the last); summary.json
 (the evaluation protocol's numbers for each). The last stdout line is the summary JSON.
 The run ends when its result has settled (held for algo.settle_after walk tests), or at
@@ -36,7 +36,7 @@ import hydra
 from omegaconf import DictConfig
 
 from cpgrl import checkpoint  # noqa: E402
-from cpgrl.algos.cpg_actor_critic import build, train  # noqa: E402
+from cpgrl.algos.cpg_ac import build, metric_names, train  # noqa: E402
 from cpgrl.config import TrainRunConfig, WalkRunConfig  # noqa: E402
 from cpgrl.cpg.feedback import ActorConfig, FeedbackActor  # noqa: E402
 from cpgrl.cpg.network import free_oscillation  # noqa: E402
@@ -69,17 +69,11 @@ log = logging.getLogger("train")
 RESUMABLE = ("algo.episodes", "algo.stop_when_settled")
 METHOD = "cpg_actor_critic"
 
-COLUMNS = ["episode", "return", "distance_m", "episode_length_s", "fell", "blew_up", "td_error", "units",
-           "produced", "deleted", "q_mean", "dq_du_norm", "advantage_mean", "noise_sigma",
-           *[f"a{i}" for i in range(1, 9)],
-           "eval_walks", "eval_distance_m", "eval_speed_mps", "eval_time_s", "eval_push_forward_ns",
-           "eval_push_backward_ns", "result_episode", "wall_s"]  # fmt: skip
-
-
-def write_episodes(path: Path, rows: list[dict]) -> None:
-    """Rewrite episodes.csv from the history, atomically (at start and on resume)."""
+def write_episodes(path: Path, rows: list[dict], columns: list[str]) -> None:
+    """Rewrite episodes.csv from the history, atomically (at start and on resume); the
+    columns are the learner's metric names (``cpgrl.algos.cpg_ac.metric_names``)."""
     buf = io.StringIO(newline="")
-    w = csv.DictWriter(buf, fieldnames=COLUMNS, extrasaction="ignore")
+    w = csv.DictWriter(buf, fieldnames=columns)
     w.writeheader()
     w.writerows(rows)
     write_atomic(path, buf.getvalue())
@@ -119,13 +113,14 @@ def run(dcfg: DictConfig) -> None:
     cfg_yaml = save_config(out, run_dcfg) if (changed or not dcfg.resume) else to_yaml(run_dcfg)
     record_invocation(out, resume=bool(dcfg.resume), from_episode=state.episode,
                       changed=changed)  # fmt: skip
-    write_episodes(out / "episodes.csv", state.history)
+    columns = metric_names(cfg.algo)
+    write_episodes(out / "episodes.csv", state.history, columns)
     logger = make_logger(cfg.logger, out, state.episode if dcfg.resume else None)
 
     # --- loop
     bar = Progress(total=cfg.algo.episodes, initial=state.episode, desc="episodes")
     episodes_file = open(out / "episodes.csv", "a", newline="")
-    writer = csv.DictWriter(episodes_file, fieldnames=COLUMNS, extrasaction="ignore")
+    writer = csv.DictWriter(episodes_file, fieldnames=columns)
 
     def progress(m: dict) -> None:
         writer.writerow(m)
@@ -174,7 +169,9 @@ def run(dcfg: DictConfig) -> None:
     last = [m for m in result["history"] if m.get("eval_walks") is not None
             and m["episode"] >= result["episodes"] - 500]  # fmt: skip
     summary = {
-        "method": str(cfg.algo.name),  # cpg_actor_critic or cpg_nac
+        "method": cfg.algo.method,  # cpg_actor_critic or cpg_nac
+        "variant": cfg.algo.variant,  # <update>/<exploration>
+        "control_interval_s": cfg.env.control_dt,
         "walked": result["walked"],
         "episodes_to_walk": result["episodes_to_walk"],
         "episodes": result["episodes"],

@@ -24,6 +24,7 @@ implementing this class, without touching the env.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
@@ -100,12 +101,14 @@ class PushSchedule:
         return total
 
 
-class PhysicsBase:
-    """Named batched accessors on the measurement matrix, shared by every backend.
+class PhysicsBase(ABC):
+    """The physics protocol, and the named batched accessors on the measurement matrix
+    shared by every backend.
 
     A subclass sets ``n``, ``dt``, ``terrain``, ``measurements`` ``(n, 22)``, ``applied``
-    ``(n, 6)`` and ``time`` ``(n,)`` and implements the methods of the module docstring.
-    Accessors return views where they can (read, do not write).
+    ``(n, 6)`` and ``time`` ``(n,)`` and implements the abstract methods (a backend that
+    lacks one cannot be built: the error names it). Accessors return views where they
+    can (read, do not write).
     """
 
     n: int
@@ -114,6 +117,42 @@ class PhysicsBase:
     measurements: np.ndarray
     applied: np.ndarray
     time: np.ndarray
+
+    @abstractmethod
+    def reset(self, idx, q, dq) -> np.ndarray:
+        """Put sub-envs ``idx`` in state ``(q, dq)`` ``(len(idx), 6)`` (theta convention),
+        clear their ground anchors and clocks. Returns their ``valid`` flags."""
+
+    @abstractmethod
+    def advance(self, torques: np.ndarray, active: np.ndarray,
+                push: PushSchedule | None = None) -> np.ndarray:  # fmt: skip
+        """``len(torques)`` physics steps with the model torques ``torques[k]`` ``(n, 6)``
+        and the hip pushes of ``push``, for the sub-envs where ``active``. Returns
+        ``valid`` ``(n,)`` (False: a blow-up; its measurements stay its last valid state's)."""
+
+    def step(self, torques: np.ndarray, hip_force: np.ndarray, active: np.ndarray) -> np.ndarray:
+        """One physics step with the horizontal hip force ``hip_force`` ``(n,)``: by
+        default :meth:`advance` with a push window that opens before and never closes."""
+        hf = np.asarray(hip_force, dtype=np.float64).reshape(self.n, 1)
+        push = PushSchedule(np.full((self.n, 1), -1.0), np.full((self.n, 1), np.inf), hf)
+        return self.advance(np.asarray(torques)[None], active, push)
+
+    @abstractmethod
+    def set_hip_mass(self, idx, mass) -> None:
+        """The hip mass of sub-envs ``idx`` (kg): a load carried at the hip."""
+
+    @abstractmethod
+    def set_blowup_limits(self, v_limit: float, z_limit: float) -> None:
+        """A state with a speed above ``v_limit`` or the hip above ``z_limit`` is a
+        blow-up (``valid`` False)."""
+
+    @abstractmethod
+    def render(self, i: int = 0, **kwargs) -> np.ndarray:
+        """An RGB frame ``(H, W, 3)`` of sub-env ``i``."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Release the backend's resources."""
 
     # --- the state
     @property

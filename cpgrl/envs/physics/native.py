@@ -377,12 +377,6 @@ class NativePhysics(PhysicsBase):
                        self._inertial, self.terrain.xs, self.terrain.hs, self.dt)  # fmt: skip
         return self._valid.copy()
 
-    def step(self, torques: np.ndarray, hip_force: np.ndarray, active: np.ndarray) -> np.ndarray:
-        hf = np.asarray(hip_force, dtype=np.float64).reshape(self.n, 1)
-        push = PushSchedule(np.full((self.n, 1), -1.0), np.full((self.n, 1), np.inf), hf)
-        # a window from t = -1 s that never closes: the force acts in this step
-        return self.advance(np.asarray(torques)[None], active, push)
-
     def render(self, i: int = 0, width: int = 320, height: int = 240, distance: float = 3.0):
         from cpgrl.viz.raster import draw_biped
 
