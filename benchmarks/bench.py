@@ -46,7 +46,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_env import env_rate, raw_rate  # noqa: E402
 
-from cpgrl.algos.cpg_actor_critic import AlgoConfig, build, train  # noqa: E402
+from cpgrl.algos.cpg_ac import AlgoConfig, build, train  # noqa: E402
 from cpgrl.algos.critics import CriticConfig, NGnetCritic  # noqa: E402
 from cpgrl.baselines.cmaes import population_returns  # noqa: E402
 from cpgrl.cpg.feedback import ActorConfig, FeedbackActor, FeedbackPopulation, make_actor_module  # noqa: E402
@@ -147,7 +147,7 @@ def episode_wall(backend: str, batch: int = 1, batches: int = 4) -> float:
     kw = {"rollout_batch": batch, "episodes_per_update": batch} if batch > 1 else {}
     # no walk tests: eval_min_gap beyond any episode count
     algo = AlgoConfig(episodes=batch * batches, eval_every=10**12, eval_min_gap=10**12,
-                      noise_sigma=0.2, **kw)  # fmt: skip
+                      exploration={"kind": "action", "sigma": 0.2}, **kw)  # fmt: skip
     state = build(VirtualEnvConfig(backend=backend), CPGConfig(), ActorConfig(preset="taga"),
                   CriticConfig(), algo, seed=0)  # fmt: skip
     hist = train(state, algo)["history"]

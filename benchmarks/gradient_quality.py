@@ -9,7 +9,7 @@ from the critic, the paper's eq. 9) with the true gradient of the noise-free 5 s
 return in the gains, by central finite differences (step 0.05, the 16 rollouts in one
 batched call); the cosine between the two, the critic's TD error and units, the episode
 length and the return gradient's norm are logged. The same probe episode also gives the
-likelihood-ratio direction (``algo.actor_signal=advantage``: the critic's n-step
+likelihood-ratio direction (``algo/update=advantage``: the critic's n-step
 advantage times the exploration's score) and its cosine (``cosine_advantage``), so the
 two signals are compared on the same critic and the same episode; ``--signal`` picks
 which of them trains the learner. The last stdout line is one JSON object with the
@@ -24,7 +24,7 @@ import json
 import numpy as np
 import torch
 
-from cpgrl.algos.cpg_actor_critic import (
+from cpgrl.algos.cpg_ac import (
     AlgoConfig,
     CPGActorLoss,
     CPGAdvantageLoss,
@@ -61,12 +61,12 @@ def _ascent(actor, loss) -> np.ndarray:
 
 def run(seed: int, episodes: int, every: int, lr: float, signal: str = "dq_du") -> list[dict]:
     cfg = VirtualEnvConfig(backend="native")
-    algo = AlgoConfig(episodes=0 + every, actor_lr=lr, eval_every=10**9, eval_min_gap=10**9,
-                      actor_signal=signal)  # fmt: skip
+    algo = AlgoConfig(episodes=0 + every, update={"kind": signal, "lr": lr}, eval_every=10**9,
+                      eval_min_gap=10**9)  # fmt: skip
     state = build(cfg, CPGConfig(), ActorConfig(seed=seed), CriticConfig(), algo, seed)
     fd_env = VirtualBipedEnv(cfg, batch_size=(16,))
     probe_env = VirtualBipedEnv(cfg)  # the probe's own env and noise: training is untouched
-    probe = exploration_policy(state.actor, FlexorNoise(algo.noise_sigma, seed=10**6 + seed))
+    probe = exploration_policy(state.actor, FlexorNoise(algo.exploration.sigma, seed=10**6 + seed))
     loss_fn = CPGActorLoss(state.actor, state.critic)
     adv_fn = CPGAdvantageLoss(state.actor, probe.module.noise)
     rows = []
@@ -97,12 +97,12 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--episodes", type=int, default=600)
     ap.add_argument("--every", type=int, default=25)
-    ap.add_argument("--lr", type=float, default=AlgoConfig.actor_lr)
+    ap.add_argument("--lr", type=float, default=AlgoConfig().update.lr)  # dq_du's and advantage's
     ap.add_argument(
         "--signal",
         choices=["dq_du", "advantage"],
         default="dq_du",
-        help="the actor signal that trains the learner (algo.actor_signal)",
+        help="the actor update that trains the learner (algo/update)",
     )
     args = ap.parse_args()
     torch.set_num_threads(1)

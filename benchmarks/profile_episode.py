@@ -24,7 +24,8 @@ from collections import defaultdict
 
 import torch
 
-from cpgrl.algos import cpg_actor_critic as cac
+from cpgrl.algos import cpg_ac as cac
+from cpgrl.algos.cpg_ac import loop
 from cpgrl.algos.critics import CriticConfig, NGnetCritic
 from cpgrl.cpg.feedback import ActorConfig
 from cpgrl.cpg.network import CPGConfig
@@ -63,7 +64,7 @@ def instrument() -> None:
     NGnetCritic.forward = timed("critic_forward", NGnetCritic.forward)
     NGnetCritic.update = timed("critic_pass_total", NGnetCritic.update)
     cac.CPGActorLoss.forward = timed("actor_loss_forward", cac.CPGActorLoss.forward)
-    cac._learn = timed("learn_total", cac._learn)
+    loop._learn = timed("learn_total", loop._learn)  # train() calls the loop module's
 
 
 def main() -> None:
@@ -74,7 +75,8 @@ def main() -> None:
     ap.add_argument("--backend", default="bullet", choices=["bullet", "native"])
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    algo = cac.AlgoConfig(episodes=2, eval_every=10**12, eval_min_gap=10**12, noise_sigma=0.2)
+    algo = cac.AlgoConfig(episodes=2, eval_every=10**12, eval_min_gap=10**12,
+                          exploration={"kind": "action", "sigma": 0.2})  # fmt: skip
     state = cac.build(
         VirtualEnvConfig(backend=args.backend),
         CPGConfig(),

@@ -91,7 +91,7 @@ STEPS: dict[str, tuple[str, list[str]]] = {
         "algo.stop_when_settled=true \"hydra.sweeper.params.seed='0,1,2,3,4'\" hydra.sweep.dir={out}/from_zero",
         "experiments/summarize.py {out}/from_zero --json {out}/from_zero.json",
         "experiments/train.py -m experiment=learning_ten_seeds actor.learn_w_act=true "
-        "actor.w_act_entries=couplings actor.w_act_bound=0.5 algo.w_act_lr_scale=0.1 "
+        "actor.w_act_entries=couplings actor.w_act_bound=0.5 algo.update.w_act_lr_scale=0.1 "
         "algo.stop_when_settled=true \"hydra.sweeper.params.seed='0,1,2,3,4'\" hydra.sweep.dir={out}/couplings",
         "experiments/summarize.py {out}/couplings --json {out}/couplings.json",
     ]),

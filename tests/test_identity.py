@@ -25,10 +25,16 @@ UNTIMED = ("wall_s", "run_dir")
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
+    """Every case, in two processes side by side (half the cases each: the machine's
+    two cores; each case seeds all it uses, so where it runs does not matter)."""
     out = tmp_path_factory.mktemp("identity")
-    proc = subprocess.run([sys.executable, str(ROOT / "tests" / "identity.py"), str(out)],
-                          capture_output=True, text=True, timeout=600, cwd=ROOT)  # fmt: skip
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    names = sorted(CASES)
+    procs = [subprocess.Popen([sys.executable, str(ROOT / "tests" / "identity.py"), str(out),
+                               *names[i::2]], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                              text=True, cwd=ROOT) for i in range(2)]  # fmt: skip
+    for proc in procs:
+        _, err = proc.communicate(timeout=600)
+        assert proc.returncode == 0, err[-3000:]
     return out
 
 

@@ -69,7 +69,6 @@ class CompatibleConfig(FisherConfig):
 class CompatibleUpdate(FisherUpdate):
     kind = "compatible"
     Config = CompatibleConfig
-    metrics = ("q_mean", "dq_du_norm", "natural_gradient_norm")
 
     def __init__(self, cfg, actor, critic, noise, algo):
         super().__init__(cfg, actor, critic, noise, algo)

@@ -100,6 +100,7 @@ class FisherUpdate(ActorUpdate):
     information of."""
 
     method = "cpg_nac"
+    metrics = ("q_mean", "dq_du_norm", "natural_gradient_norm")
 
     @classmethod
     def check(cls, cfg, algo) -> None:
@@ -140,7 +141,6 @@ class FisherUpdate(ActorUpdate):
 class NaturalUpdate(FisherUpdate):
     kind = "natural"
     Config = NaturalConfig
-    metrics = ("q_mean", "dq_du_norm", "natural_gradient_norm")
 
     def __init__(self, cfg, actor, critic, noise, algo):
         super().__init__(cfg, actor, critic, noise, algo)
