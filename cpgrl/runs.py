@@ -15,6 +15,7 @@ import logging
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 from omegaconf import OmegaConf
 
 log = logging.getLogger(__name__)
@@ -96,6 +97,104 @@ def read_rows(path: str | Path) -> list[dict[str, str]]:
                                  f"header {len(header)}")  # fmt: skip
         rows.append(dict(zip(header, cells)))
     return rows
+
+
+# the marker each recipe leaves in its run folder (cpgrl.recipes.runfolder.MARKER)
+RECIPE_MARKER = ".recipe"
+
+
+@dataclass
+class RunRecord:
+    """What a run folder says of its run, as the one reader (:func:`read_record`) reads
+    it for every table and plot: the summary's record and the per-row curves of its
+    episodes file, the same numbers for every recipe.
+
+    ``per_batch``: a row per collector batch (train_ppo.py; its counts are since the
+    start), else a row per episode (train.py, train_cmaes.py). Per row: ``episodes``
+    (episodes done by its end), ``wall_s`` (wall seconds since the start, rollouts
+    included), ``sim_s`` (simulated seconds since the start; None for a batch run that
+    did not record its control interval), ``frames`` (a batch run's; None otherwise),
+    ``length`` and ``ret`` (the episode's length and return, a batch's means). ``first``:
+    the row of the first passed walk test (None: never).
+    """
+
+    path: Path
+    recipe: str | None
+    summary: dict
+    rows: list
+    per_batch: bool
+    episodes: np.ndarray
+    wall_s: np.ndarray
+    sim_s: np.ndarray | None
+    frames: np.ndarray | None
+    length: np.ndarray
+    ret: np.ndarray
+    first: int | None
+
+    @property
+    def method(self) -> str:
+        return self.summary.get("method", "")
+
+    @property
+    def done(self) -> bool:
+        """The run wrote its summary (a run still going has none)."""
+        return bool(self.summary)
+
+    @property
+    def control_interval_s(self) -> float | None:
+        """The RL step the run recorded (None: a run written before it was recorded, or
+        still going)."""
+        dt = self.summary.get("control_interval_s")
+        return None if dt is None else float(dt)
+
+    def _at(self, x) -> float | None:
+        return None if self.first is None or x is None else float(x[self.first])
+
+    @property
+    def episodes_to_walk(self) -> int | None:
+        return None if self.first is None else int(self.episodes[self.first])
+
+    @property
+    def wall_s_to_walk(self) -> float | None:
+        return self._at(self.wall_s)
+
+    @property
+    def sim_s_to_walk(self) -> float | None:
+        return self._at(self.sim_s)
+
+
+def read_record(run: str | Path) -> RunRecord:
+    """The :class:`RunRecord` of the run folder ``run`` (a run still going: from its
+    episodes file alone). Its kind comes from the recipe's marker (a folder written
+    before the marker: from the episodes file's ``batch`` column).
+
+    Raises:
+        RunFolderError: a missing or damaged file, naming it."""
+    run = Path(run)
+    rows = read_episodes(run)
+    summary = read_summary(run, missing_ok=True)
+    marker = run / RECIPE_MARKER
+    recipe = marker.read_text().strip() or None if marker.is_file() else None
+    per_batch = recipe == "train_ppo.py" if recipe else bool(rows) and "batch" in rows[0]
+
+    def col(name, default="nan"):
+        return np.array([float(r.get(name) or default) for r in rows], dtype=np.float64)
+
+    if per_batch:
+        frames = col("frames")
+        dt = summary.get("control_interval_s")
+        sim = None if dt is None else frames * float(dt)
+        episodes, wall = col("episodes"), col("wall_s")
+        length, ret = col("mean_episode_length_s"), col("mean_episode_return")
+    else:
+        frames = None
+        length = col("episode_length_s")
+        sim, wall = np.cumsum(length), np.cumsum(col("wall_s"))
+        episodes = np.arange(1, len(rows) + 1, dtype=np.float64)
+        ret = col("return")
+    first = next((i for i, r in enumerate(rows) if r.get("eval_walks") == "True"), None)
+    return RunRecord(run, recipe, summary, rows, per_batch, episodes, wall, sim, frames,
+                     length, ret, first)  # fmt: skip
 
 
 def run_config(run: str | Path, schema: type):

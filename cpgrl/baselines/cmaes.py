@@ -63,6 +63,12 @@ class CMAESConfig:
                              f"[-{self.bound:g}, {self.bound:g}] (cmaes.bound): lower it")  # fmt: skip
 
 
+# the per-episode metrics of a run (one row per candidate; the walk test's columns on a
+# generation's last row): episodes.csv's header
+METRICS = ("episode", "return", "distance_m", "episode_length_s", *[f"a{i}" for i in range(1, 9)],
+           "eval_walks", "eval_distance_m", "eval_speed_mps", "eval_time_s", "wall_s")  # fmt: skip
+
+
 def population_returns(env: VirtualBipedEnv, gains: np.ndarray) -> list[dict]:
     """One noise-free episode of each row of ``gains`` ``(P, 8)``, side by side on ``env``
     (a batch of ``P`` sub-envs; one compiled call per interval with the native backend):

@@ -141,7 +141,13 @@ class PPOConfig:
         return 250_000 if self.env == "torque" else 10_000
 
 
+# the per-batch metrics of a run (counts since the start): episodes.csv's header
+METRICS = ("batch", "episodes", "frames", "mean_episode_length_s", "mean_episode_return",
+           "reward_per_step", "eval_walks", "eval_distance_m", "eval_time_s", "wall_s")  # fmt: skip
+
+
 # --------------------------------------------------------------------------- the envs
+
 def env_config(kind: str, env_cfg: VirtualEnvConfig, cfg: PPOConfig):
     """The config of ``kind``'s base env: the body env's (``torque``, with its control
     interval) or the virtual env's, from the run's ``env`` settings."""

@@ -86,38 +86,28 @@ def label(summary: dict, run: Path | None = None) -> str:
 
 
 def read_run(run: Path) -> dict:
-    """Per-run curves (against episodes, frames, wall seconds) and walk numbers."""
-    rows = runs_reader.read_episodes(run)  # a damaged file: RunFolderError, naming it
-    summary = runs_reader.read_summary(run, missing_ok=True)
+    """Per-run curves (against episodes, frames, wall seconds) and walk numbers, from the
+    run's record (``cpgrl.runs.read_record``, the one reader summarize.py reads too)."""
+    rec = runs_reader.read_record(run)  # a damaged file: RunFolderError, naming it
     # the run's own control interval (a run written before it was recorded: 30 ms)
-    dt = float(summary.get("control_interval_s") or CONTROL_DT)
-    if "batch" in (rows[0] if rows else {}):  # PPO: one row per collector batch
-        ep = np.array([float(r["episodes"]) for r in rows])
-        frames = np.array([float(r["frames"]) for r in rows])
-        sim = frames * dt
-        length = np.array([float(r["mean_episode_length_s"] or "nan") for r in rows])
-        ret = np.array([float(r.get("mean_episode_return") or "nan") for r in rows])
-        wall = np.array([float(r["wall_s"]) for r in rows])  # since the start, rollouts included
-        first = next((i for i, r in enumerate(rows) if r.get("eval_walks") == "True"), None)
-        to_walk = None if first is None else int(ep[first])
+    dt = rec.control_interval_s or CONTROL_DT
+    if rec.per_batch:  # PPO: one row per collector batch, its means
+        frames = rec.frames
+        sim = frames * dt if rec.sim_s is None else rec.sim_s
+        length, ret = rec.length, rec.ret
     else:  # one row per episode: a running mean over 20 episodes, as PPO's rows average a batch
-        raw = np.array([float(r["episode_length_s"]) for r in rows])
-        length = smooth(raw, 20)
-        ret = smooth(np.array([float(r.get("return") or "nan") for r in rows]), 20)
-        ep = np.arange(1, len(rows) + 1, dtype=float)
-        sim = np.cumsum(raw)
+        sim = rec.sim_s
         frames = np.round(sim / dt)
-        wall = np.cumsum([float(r["wall_s"]) for r in rows])
-        first = next((i for i, r in enumerate(rows) if r.get("eval_walks") == "True"), None)
-        to_walk = None if first is None else first + 1
-    at = (lambda x: None) if first is None else (lambda x: float(x[first]))  # noqa: E731
+        length, ret = smooth(rec.length, 20), smooth(rec.ret, 20)
+    at = (lambda x: None) if rec.first is None else (lambda x: float(x[rec.first]))  # noqa: E731
     return {
-        "method": label(summary, run), "reward": summary.get("reward", "paper"),
+        "method": label(rec.summary, run), "reward": rec.summary.get("reward", "paper"),
         "control_dt": dt,
-        "seed": summary.get("seed"), "episodes": ep, "frames": frames,
-        "sim_s": sim, "wall_s": wall, "length": length, "return": ret,
-        "episodes_to_walk": to_walk, "frames_to_walk": at(frames), "sim_s_to_walk": at(sim),
-        "wall_s_to_walk": at(wall), "final": summary.get("final") or {},
+        "seed": rec.summary.get("seed"), "episodes": rec.episodes, "frames": frames,
+        "sim_s": sim, "wall_s": rec.wall_s, "length": length, "return": ret,
+        "episodes_to_walk": rec.episodes_to_walk, "frames_to_walk": at(frames),
+        "sim_s_to_walk": at(sim), "wall_s_to_walk": at(rec.wall_s),
+        "final": rec.summary.get("final") or {},
     }  # fmt: skip
 
 

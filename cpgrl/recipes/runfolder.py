@@ -33,6 +33,8 @@ from pathlib import Path
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf, open_dict
 
+from cpgrl.runs import RECIPE_MARKER as MARKER  # the one reader knows the marker too
+
 # files that mean "a run lives here" (Hydra's own log and .hydra/ do not)
 RUN_FILES = ("config.yaml", "episodes.csv", "checkpoint.pt", "checkpoint.prev.pt",
              "summary.json", "logs")  # fmt: skip
@@ -44,7 +46,6 @@ RECIPES = {"TrainRunConfig": "train.py", "CMAESRunConfig": "train_cmaes.py",
            "RobustnessRunConfig": "robustness.py"}  # fmt: skip
 _RECIPE_KEYS = {"algo": "train.py", "cmaes": "train_cmaes.py", "ppo": "train_ppo.py",
                 "battery": "robustness.py", "duration_s": "walk.py"}  # fmt: skip
-MARKER = ".recipe"
 
 
 class RunDone(Exception):

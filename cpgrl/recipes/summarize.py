@@ -43,40 +43,35 @@ def runs_in(path: Path) -> list[Path]:
 
 
 def read_run(run: Path) -> dict:
-    rows = runs_reader.read_episodes(run)  # a damaged file: RunFolderError, naming it
-    first = next((i for i, r in enumerate(rows) if r.get("eval_walks") == "True"), None)
-    summary = runs_reader.read_summary(run, missing_ok=True)  # none yet: a run still going
-    ppo = bool(rows) and "batch" in rows[0]  # train_ppo.py: a row per batch, counts so far
-    dt = summary.get("control_interval_s")  # PPO's frame length; None while it runs
+    """One table row of the run folder ``run``, from its record (``cpgrl.runs.read_record``:
+    the one reader of run folders, which compare.py's curves read too)."""
+    rec = runs_reader.read_record(run)  # a damaged file: RunFolderError, naming it
+    rows, summary = rec.rows, rec.summary
 
-    def spent(n: int) -> tuple[float, float | None]:
-        """The wall and simulated seconds of the first ``n`` rows."""
-        if ppo:
-            row = rows[n - 1]
-            sim = None if dt is None else round(float(row.get("frames", 0)) * dt, 1)
-            return round(float(row.get("wall_s", 0.0)), 1), sim
-        return (round(sum(float(r["wall_s"]) for r in rows[:n]), 1),
-                round(sum(float(r["episode_length_s"]) for r in rows[:n]), 1))  # fmt: skip
+    def spent(i: int | None) -> tuple[float | None, float | None]:
+        """Wall and simulated seconds up to row ``i`` (None: no such row)."""
+        if i is None:
+            return None, None
+        sim = None if rec.sim_s is None else round(float(rec.sim_s[i]), 1)
+        return round(float(rec.wall_s[i]), 1), sim
 
     # a run that never walked has no time to its walk (None), not its whole run's time
-    at = (None, None) if first is None else spent(first + 1)
-    whole = spent(len(rows))  # no rows: not PPO's, sums of nothing
+    at = spent(rec.first)
+    whole = spent(len(rows) - 1) if rows else (0.0, None if rec.per_batch else 0.0)
     counts = {
-        "episodes": int(rows[-1]["episodes"]) if ppo else len(rows),
-        "episodes_to_walk": None if first is None else (int(rows[first]["episodes"]) if ppo else first + 1),
+        "episodes": int(rec.episodes[-1]) if rows else 0,
+        "episodes_to_walk": rec.episodes_to_walk,
         "wall_s_to_walk": at[0], "sim_s_to_walk": at[1], "wall_s": whole[0], "sim_s": whole[1],
     }  # fmt: skip
     return {
         "run": run.name,
         "seed": summary.get("seed", ""),
-        "method": summary.get("method", ""),
+        "method": rec.method,
         **counts,
         "frames": int(rows[-1]["frames"]) if rows and "frames" in rows[0] else None,
         # the last row's return: PPO's batch mean per episode, else the last episode's
-        "last_return": float(rows[-1].get("mean_episode_return") or rows[-1].get("return") or "nan")
-        if rows
-        else None,  # fmt: skip
-        "done": bool(summary),
+        "last_return": float(rec.ret[-1]) if rows else None,
+        "done": rec.done,
         "result": summary.get("result"),
         "final": summary.get("final"),
         "walk_tests_last_500": summary.get("walk_tests_last_500"),

@@ -18,7 +18,7 @@ import hydra
 from omegaconf import DictConfig
 
 from cpgrl import checkpoint  # noqa: E402
-from cpgrl.baselines.cmaes import run_cmaes  # noqa: E402
+from cpgrl.baselines.cmaes import METRICS, run_cmaes  # noqa: E402
 from cpgrl.config import CMAESRunConfig, WalkRunConfig  # noqa: E402
 from cpgrl.cpg.feedback import ActorConfig, FeedbackActor  # noqa: E402
 from cpgrl.evaluate import evaluate_controller  # noqa: E402
@@ -35,9 +35,6 @@ from cpgrl.recipes.runfolder import (  # noqa: E402
     to_yaml,
 )
 from cpgrl.recipes.walk import run_walk  # noqa: E402
-
-COLUMNS = ["episode", "return", "distance_m", "episode_length_s", *[f"a{i}" for i in range(1, 9)],
-           "eval_walks", "eval_distance_m", "eval_speed_mps", "eval_time_s", "wall_s"]  # fmt: skip
 
 
 @hydra.main(version_base="1.3", config_path="pkg://cpgrl.conf", config_name="cmaes")
@@ -62,7 +59,7 @@ def run(dcfg: DictConfig) -> None:
     bar.close()
     # written once at the end: a generation's walk-test columns are filled after its rows
     with open(out / "episodes.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
+        writer = csv.DictWriter(f, fieldnames=METRICS)
         writer.writeheader()
         writer.writerows(result["history"])
     # the CMA-ES object itself, in the project's checkpoint format (cpgrl.checkpoint.load)
@@ -74,7 +71,8 @@ def run(dcfg: DictConfig) -> None:
                            video=cfg.video, seed=cfg.seed), learned)  # fmt: skip
     evaluation = evaluate_controller(cfg.env, cfg.cpg, FeedbackActor(final), cfg.evaluation,
                                      cfg.criterion)  # fmt: skip
-    summary = {"method": "cmaes", "walked": result["walked"], "episodes_to_walk": result["episodes_to_walk"],
+    summary = {"method": "cmaes", "control_interval_s": cfg.env.control_dt,
+               "walked": result["walked"], "episodes_to_walk": result["episodes_to_walk"],
                "episodes": result["episodes"], "final_gains": result["final_gains"],
                "result_gains": result["final_gains"], "first_walk_gains": result["first_walk_gains"],
                "final": eval_summary(evaluation), "result": eval_summary(evaluation), "seed": cfg.seed,

@@ -28,7 +28,7 @@ import torch
 from omegaconf import DictConfig
 
 from cpgrl import checkpoint  # noqa: E402
-from cpgrl.baselines.ppo import build, cpg_gains, evaluate_policy, method_name, run_ppo  # noqa: E402
+from cpgrl.baselines.ppo import METRICS, build, cpg_gains, evaluate_policy, method_name, run_ppo  # noqa: E402
 from cpgrl.config import PPORunConfig, WalkRunConfig  # noqa: E402
 from cpgrl.evaluate import summary as eval_summary  # noqa: E402
 from cpgrl.recipes.runfolder import (  # noqa: E402
@@ -53,13 +53,9 @@ log = logging.getLogger("train_ppo")
 
 RESUMABLE = ("ppo.frames", "ppo.episodes")
 METHOD = "ppo"
-COLUMNS = ["batch", "episodes", "frames", "mean_episode_length_s", "mean_episode_return",
-           "reward_per_step", "eval_walks", "eval_distance_m", "eval_time_s", "wall_s"]  # fmt: skip
-
-
 def write_rows(path: Path, rows: list[dict]) -> None:
     buf = io.StringIO(newline="")
-    w = csv.DictWriter(buf, fieldnames=COLUMNS, extrasaction="ignore")
+    w = csv.DictWriter(buf, fieldnames=METRICS)
     w.writeheader()
     w.writerows(rows)
     write_atomic(path, buf.getvalue())
@@ -92,7 +88,7 @@ def run(dcfg: DictConfig) -> None:
     # --- loop
     bar = Progress(total=cfg.ppo.frames, initial=state.frames, desc="frames")
     f = open(out / "episodes.csv", "a", newline="")
-    writer = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
+    writer = csv.DictWriter(f, fieldnames=METRICS)
 
     def progress(row):
         writer.writerow(row)
