@@ -4,6 +4,8 @@ autograd (Sato & Ishii 2000)."""
 from __future__ import annotations
 
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,6 +13,9 @@ import torch
 
 from cpgrl.ngnet import NGnet, NGnetConfig, online_em
 from cpgrl.ngnet import functional as F
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import ngnet_reference  # noqa: E402  (the kernels' torch twins)
 
 D64 = torch.float64
 
@@ -297,7 +302,7 @@ def test_compiled_statistics_step_equals_its_torch_twin(solver):
         kernels.estep(xi.numpy(), yi.numpy(), v["mu"], v["prec"], v["logdet_cov"], v["w"],
                       v["origin"], v["sigma2"], v["alive"], p, maha)  # fmt: skip
         eta = 0.01
-        ref = online_em.accumulate_reference(net, xi, yi, p, eta)
+        ref = ngnet_reference.accumulate_reference(net, xi, yi, p, eta)
         cfg = net.config
         kernels.accumulate(xi.numpy(), yi.numpy(), p, eta, cfg.alpha, cfg.var_floor,
                            solver == "recursive", v["alive"], v["mu"], v["origin"], v["s1"],
@@ -306,7 +311,7 @@ def test_compiled_statistics_step_equals_its_torch_twin(solver):
         for k, want in ref.items():
             torch.testing.assert_close(getattr(net, k), want, rtol=1e-9, atol=1e-10, msg=k)
         online_em._derive(net)
-        for k, want in online_em.derive_reference(net).items():
+        for k, want in ngnet_reference.derive_reference(net).items():
             torch.testing.assert_close(getattr(net, k)[net.alive], want, rtol=1e-9, atol=1e-10,
                                        msg=k)  # fmt: skip
 
