@@ -232,6 +232,12 @@ def check_run(cfg) -> None:
         check_int("torch_threads", cfg.torch_threads, 1, 256)
     if hasattr(cfg, "cpg") and hasattr(cfg, "env"):
         cfg.cpg.check_step(cfg.env.physics.dt)
+    if getattr(getattr(cfg, "cpg", None), "learnable", None):
+        # the env integrates the CPG in its compiled kernel from the config's constants:
+        # MatsuokaCPG's nn.Parameters reach no recipe, so the key would do nothing
+        raise ValueError(f"cpg.learnable={list(cfg.cpg.learnable)}: no recipe learns the CPG's "
+                         "own parameters (the env integrates it from cpg.*'s constants); it is "
+                         "for MatsuokaCPG in a user's own gradient loop: leave it empty here")  # fmt: skip
 
 
 def check_resume(value) -> None:

@@ -128,3 +128,14 @@ def test_a_learner_part_outside_its_group_names_the_options():
     with pytest.raises(ConfigCompositionException) as err:
         load("train", ["algo/update=natural", "algo.update.lr=0.1"])
     assert "Key 'lr' not in 'NaturalConfig'" in str(err.value.__cause__)
+
+
+def test_a_learnable_cpg_is_refused_by_the_recipes():
+    """cpg.learnable makes MatsuokaCPG's constants nn.Parameters; the env integrates the
+    CPG in its kernel from the config, so in a recipe the key did nothing: refused."""
+    from cpgrl.config import TrainRunConfig
+    from cpgrl.cpg.network import CPGConfig, MatsuokaCPG
+
+    with pytest.raises(ValueError, match=r"cpg\.learnable=\['beta'\]: no recipe learns"):
+        TrainRunConfig(cpg=CPGConfig(learnable=["beta"]))
+    assert any(n.endswith("beta") for n, _ in MatsuokaCPG(CPGConfig(learnable=["beta"])).named_parameters())
