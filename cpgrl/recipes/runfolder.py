@@ -29,6 +29,7 @@ import shlex
 import signal
 import sys
 from pathlib import Path
+from typing import Any, NamedTuple
 
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf, open_dict
@@ -587,9 +588,20 @@ def _read_json(path: Path) -> dict | None:
     return value if isinstance(value, dict) else None
 
 
+class RunStart(NamedTuple):
+    """What :func:`start_run` hands a recipe: the typed ``config``, its ``dcfg`` (the
+    run's own on a resume), the ``saved`` checkpoint (None: a fresh start, or a run
+    killed before its first) and the ``changed`` resumable keys (``{key: [old, new]}``)."""
+
+    config: Any
+    dcfg: DictConfig
+    saved: dict | None
+    changed: dict
+
+
 def start_run(out: Path, dcfg: DictConfig, schema: type, method: str,
-              resumable: tuple[str, ...]) -> tuple:  # fmt: skip
-    """``(config, its DictConfig, checkpoint or None, changed keys)`` of a fresh start
+              resumable: tuple[str, ...]) -> RunStart:  # fmt: skip
+    """The :class:`RunStart` (config, its DictConfig, checkpoint or None, changed keys) of a fresh start
     (the folder must hold no run) or a resume (the folder's config, the command line
     allowed to change only ``resumable`` keys, the latest readable checkpoint of
     ``method``: None for a run killed before its first one).
@@ -614,7 +626,7 @@ def start_run(out: Path, dcfg: DictConfig, schema: type, method: str,
     if not dcfg.resume:
         cfg = run_config(dcfg)  # the whole config first: a refused start writes nothing
         check_fresh(out, recipe=recipe)
-        return cfg, dcfg, None, {}
+        return RunStart(cfg, dcfg, None, {})
     held = recipe_of(out)
     if held in RECIPES.values() and recipe is not None and held != recipe:  # (unknown: the
         # config's own check below says what is wrong with it)
@@ -642,4 +654,4 @@ def start_run(out: Path, dcfg: DictConfig, schema: type, method: str,
         if to_yaml(ck_cfg) != to_yaml(run_dcfg):
             raise RunError(f"cannot resume: {out / 'config.yaml'} no longer matches the config "
                            f"its checkpoint keeps (cut short or edited by hand){_restore_hint(out)}")  # fmt: skip
-    return cfg, run_dcfg, saved, changed
+    return RunStart(cfg, run_dcfg, saved, changed)
