@@ -310,11 +310,16 @@ def unknown_keys(cfg: DictConfig, prefix: str = "") -> list[str]:
 def typed(cfg: DictConfig, schema: type) -> DictConfig:
     """A plain config (a saved ``config.yaml``) merged into its typed ``schema``: types are
     checked and unknown keys refused, as when Hydra composes it. A train.py folder written
-    before the learner had parts reads in today's layout (``cpg_ac.config.from_legacy``)."""
+    before the learner had parts reads in today's layout (``cpg_ac.config.from_legacy``),
+    and one with a ``cpg.learnable`` (which no recipe ever learned) without it."""
     algo = cfg.get("algo") if isinstance(cfg, DictConfig) else None
     if isinstance(algo, DictConfig) and is_legacy(algo):
         cfg = cfg.copy()
         cfg.algo = from_legacy(OmegaConf.to_container(algo, resolve=False))
+    if OmegaConf.select(cfg, "cpg.learnable", default=None):
+        # a folder written before cpg.learnable was refused: the key did nothing (check_run)
+        cfg = cfg.copy()
+        cfg.cpg.learnable = []
     return OmegaConf.merge(schema_node(schema), cfg)
 
 

@@ -82,7 +82,7 @@ def _compose(overrides):
 @pytest.mark.parametrize("override, key", [
     ("algo.update.lr=0.1", "lr"),  # the natural step has no learning rate
     ("algo.update.window=5", "window"),  # compatible's key
-    ("algo.update.normalize=sum", "normalize"),
+    ("algo.update.optimizer=sgd", "optimizer"),
 ])  # fmt: skip
 def test_a_key_of_another_part_is_refused_by_name(override, key):
     """Set, a key the chosen kind does not have fails as Hydra composes; added (``+``),
@@ -229,3 +229,42 @@ def test_resume_refuses_another_part(tmp_path):
     same, changed = resumed_config(tmp_path, _compose([]), ("algo.episodes",),
                                    overrides=["algo/update=dq_du"])  # fmt: skip
     assert changed == {} and same.algo["update"].kind == "dq_du"
+
+
+def test_the_legacy_reader_keeps_what_mattered_and_refuses_what_has_no_counterpart():
+    """from_legacy (the flat algo of a folder written before the parts): the natural
+    update's grad_normalize turned its step with several episodes per update, so it
+    stays (normalize); cpg_nac with the advantage signal ran an update that no part is:
+    refused, not silently read as the natural update."""
+    from cpgrl.algos.cpg_ac.config import from_legacy
+
+    got = from_legacy({"name": "cpg_nac", "grad_normalize": "sum", "natural_step": 0.2,
+                       "actor_lr": 9.0, "noise_sigma": 0.3, "episodes": 5})  # fmt: skip
+    assert got == {"exploration": {"kind": "action", "sigma": 0.3, "corr": 0.0},
+                   "update": {"kind": "natural", "step": 0.2, "normalize": "sum"},
+                   "episodes": 5}  # fmt: skip
+    assert AlgoConfig(**got).update.normalize == "sum"
+    with pytest.raises(ValueError, match="no counterpart"):
+        from_legacy({"name": "cpg_nac", "actor_signal": "advantage"})
+    assert AlgoConfig(update="natural").update.step == 0.1  # a kind alone: its defaults
+
+
+def test_an_old_folder_is_labelled_and_replayed_as_it_ran(tmp_path):
+    """compare.py names an old cpg_nac folder whose summary predates "method" by its
+    config's algo.name; a folder with the cpg.learnable that no recipe learned still
+    replays (the key is dropped on reading, refused only for a new run)."""
+    import shutil
+
+    from omegaconf import OmegaConf
+
+    import cpgrl
+    from cpgrl.recipes.compare import label
+
+    run = tmp_path / "old"
+    shutil.copytree(TESTS / "data" / "identity" / "nac_compatible", run)
+    summary = json.loads((run / "summary.json").read_text())
+    assert label({k: v for k, v in summary.items() if k != "method"}, run) == "cpg_nac"
+    cfg = OmegaConf.load(run / "config.yaml")
+    cfg.cpg.learnable = ["beta"]
+    OmegaConf.save(cfg, run / "config.yaml")
+    assert list(cpgrl.load_controller(run).actor.gains) == summary["result_gains"]

@@ -62,7 +62,10 @@ ACTION_FEATURES = ("action_flexor", "action", "action_delta_flexor", "action_del
 
 @runtime_checkable
 class Critic(Protocol):
-    """What the CPG-actor-critic needs of a critic (see the module docstring)."""
+    """What the CPG-actor-critic needs of a critic (see the module docstring);
+    ``metrics``: the names of what :meth:`update` returns (episodes.csv's columns)."""
+
+    metrics: tuple[str, ...]
 
     def q(self, td: TensorDictBase) -> torch.Tensor: ...
 
@@ -165,6 +168,8 @@ class NGnetCritic(nn.Module):
     Args:
         config: :class:`CriticConfig`.
     """
+
+    metrics = ("td_error", "units", "produced", "deleted")  # what update() returns
 
     def __init__(self, config: CriticConfig | None = None):
         super().__init__()

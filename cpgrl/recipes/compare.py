@@ -41,35 +41,38 @@ CONTROL_DT = 0.03  # s per RL step of the default virtual system, for runs that 
 
 def variant(summary: dict, cfg) -> str:
     """A train.py run's parts, ``"<update>/<exploration>"``: summary.json's ``variant``,
-    or for a run written before the learner had parts, read from the flags its
-    config.yaml had then (``algo.actor_signal``, ``algo.baseline``, ``algo.exploration``)."""
+    or for a run written before the learner had parts, its config.yaml's flat ``algo``
+    read as the one reader of saved configs reads it (``cpg_ac.config.from_legacy``)."""
     if summary.get("variant"):
         return str(summary["variant"])
     from omegaconf import OmegaConf
 
-    def old(key, default):
-        return default if cfg is None else OmegaConf.select(cfg, f"algo.{key}", default=default)
+    from cpgrl.algos.cpg_ac.config import from_legacy, is_legacy
 
-    update = "natural" if summary.get("method") == "cpg_nac" else "dq_du"
-    if old("actor_signal", "dq_du") == "advantage":
-        update = "pair" if old("baseline", "critic") == "pair" else "advantage"
-    elif old("nac_critic", "ngnet") == "compatible":
-        update = "compatible"
-    exploration = old("exploration", "action")
-    return f"{update}/{exploration if isinstance(exploration, str) else 'action'}"
+    algo = None if cfg is None else OmegaConf.select(cfg, "algo")
+    if algo is None or not is_legacy(algo):
+        return "dq_du/action"  # the default parts
+    try:
+        parts = from_legacy(OmegaConf.to_container(algo))
+    except ValueError:  # a combination with no counterpart: named by its old flags
+        return "advantage/action"
+    return f"{parts['update']['kind']}/{parts['exploration']['kind']}"
 
 
 def label(summary: dict, run: Path | None = None) -> str:
     """The method's row name: PPO's carries its reward when it is not the paper's, a
     train.py run the parts that are not the paper's (its :func:`variant`) and a longer
     episode after the first walk (from its config.yaml)."""
-    method = summary.get("method", "cpg_actor_critic")
-    if method in ("cpg_actor_critic", "cpg_nac"):
-        cfg = None
-        if run is not None and (run / "config.yaml").is_file():
-            from omegaconf import OmegaConf
+    cfg = None
+    if run is not None and (run / "config.yaml").is_file():
+        from omegaconf import OmegaConf
 
-            cfg = OmegaConf.load(run / "config.yaml")
+        cfg = OmegaConf.load(run / "config.yaml")
+    # a summary written before it named its method: the old config's algo.name
+    method = summary.get("method") or (
+        None if cfg is None else OmegaConf.select(cfg, "algo.name", default=None))
+    method = str(method or "cpg_actor_critic")
+    if method in ("cpg_actor_critic", "cpg_nac"):
         update, exploration = variant(summary, cfg).split("/")
         if update in ("advantage", "pair"):
             method = f"{method} (advantage actor)"  # the likelihood-ratio variants

@@ -113,7 +113,7 @@ def run(dcfg: DictConfig) -> None:
     cfg_yaml = save_config(out, run_dcfg) if (changed or not dcfg.resume) else to_yaml(run_dcfg)
     record_invocation(out, resume=bool(dcfg.resume), from_episode=state.episode,
                       changed=changed)  # fmt: skip
-    columns = metric_names(cfg.algo)
+    columns = metric_names(cfg.algo, state.critic)
     write_episodes(out / "episodes.csv", state.history, columns)
     logger = make_logger(cfg.logger, out, state.episode if dcfg.resume else None)
 

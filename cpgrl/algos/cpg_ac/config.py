@@ -137,7 +137,8 @@ _LEGACY_UPDATE = {
     "advantage": (("actor_lr", "lr"), ("optimizer", "optimizer"),
                   ("w_act_lr_scale", "w_act_lr_scale"), ("grad_normalize", "normalize")),
     "pair": (("actor_lr", "lr"), ("optimizer", "optimizer")),
-    "natural": (("natural_step", "step"), ("fisher_damping", "fisher_damping"), ("grad_at", "at")),
+    "natural": (("natural_step", "step"), ("fisher_damping", "fisher_damping"), ("grad_at", "at"),
+                ("grad_normalize", "normalize")),
     "compatible": (("natural_step", "step"), ("fisher_damping", "fisher_damping"),
                    ("nac_window", "window")),
 }  # fmt: skip
@@ -155,10 +156,20 @@ def from_legacy(algo: Mapping) -> dict:
     """The flat ``algo`` of a run folder written before the learner had parts, in today's
     layout: the same learner (the identity test's golden config.yaml files, written by
     that code, type to the configs that reproduce their runs). A flag its variant ignored
-    then (the natural step's ``actor_lr``, the paper's ``baseline``) is dropped."""
+    then (the natural step's ``actor_lr``, the paper's ``baseline``) is dropped; so is the
+    compatible critic's ``grad_at``, which moved only its logged ``dq_du_norm``.
+
+    Raises:
+        ValueError: ``name=cpg_nac`` with ``actor_signal=advantage``, which ran a natural
+            step of the likelihood-ratio gradient: an update with no counterpart today."""
     old = dict(algo)
     name, signal = old.pop("name", "cpg_actor_critic"), old.pop("actor_signal", "dq_du")
     baseline, nac = old.pop("baseline", "critic"), old.pop("nac_critic", "ngnet")
+    if name == "cpg_nac" and signal == "advantage":
+        raise ValueError("algo.name=cpg_nac with algo.actor_signal=advantage (a run from before "
+                         "the learner had parts) ran a natural step of the likelihood-ratio "
+                         "gradient, an update that has no counterpart now: this folder cannot "
+                         "be read by this cpgrl")  # fmt: skip
     if name == "cpg_nac":
         kind = "compatible" if nac == "compatible" else "natural"
     elif signal == "advantage":

@@ -93,7 +93,6 @@ class FlexorNoise(nn.Module):
 
     Config = ActionNoiseConfig
     kind = "action"
-    white = property(lambda self: self.corr == 0)  # its score is J^T eps / sigma^2
 
     def __init__(self, sigma: float, seed: int, corr: float = 0.0, antithetic: bool = False):
         super().__init__()
@@ -145,7 +144,6 @@ class GainNoise(nn.Module):
 
     Config = GainNoiseConfig
     kind = "gains"
-    white = True  # one draw per episode: its score is delta / sigma^2
 
     def __init__(self, sigma: float, seed: int, antithetic: bool = False):
         super().__init__()

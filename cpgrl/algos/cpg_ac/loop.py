@@ -36,16 +36,17 @@ from cpgrl.gait import WalkCriterion
 
 log = logging.getLogger(__name__)
 
-# the per-episode metrics of the loop, the critic and the walk test (an update adds its own)
+# the per-episode metrics of the loop and the walk test (the critic and the update add theirs)
 EPISODE_METRICS = ("episode", "return", "distance_m", "episode_length_s", "fell", "blew_up")
-CRITIC_METRICS = ("td_error", "units", "produced", "deleted")
 EVAL_METRICS = ("eval_walks", "eval_distance_m", "eval_speed_mps", "eval_time_s",
                 "eval_push_forward_ns", "eval_push_backward_ns", "result_episode")  # fmt: skip
 
 
-def metric_names(algo: AlgoConfig) -> list[str]:
-    """Every per-episode metric a run of ``algo`` reports, in episodes.csv's order."""
-    return [*EPISODE_METRICS, *CRITIC_METRICS, *algo.update_class.metrics, "noise_sigma",
+def metric_names(algo: AlgoConfig, critic: Critic) -> list[str]:
+    """Every per-episode metric a run of ``algo`` with ``critic`` reports (the loop's,
+    the critic's ``metrics``, the update's ``metrics``, the gains, the walk test's), in
+    episodes.csv's order."""
+    return [*EPISODE_METRICS, *critic.metrics, *algo.update_class.metrics, "noise_sigma",
             *[f"a{i}" for i in range(1, 9)], *EVAL_METRICS, "wall_s"]  # fmt: skip
 
 
@@ -235,8 +236,8 @@ def _learn(state: TrainState, algo: AlgoConfig, tracker: ResultTracker, policy, 
         if (ep - algo.critic_warmup + 1) % k == 0:
             lstats.update(update.step())
             actor.clip_()
-    else:
-        lstats = {name: float("nan") for name in update.metrics}
+    else:  # the actor waits: the critic's view of the episode is not computed (NaN), as before
+        lstats = {k: float("nan") for k in ("q_mean", "dq_du_norm") if k in update.metrics}
     n = algo.rollout_batch  # a batch's rollouts all drew with its first sigma: decay after
     if (ep + 1) % n == 0:  # the batch (by decay^n: the same schedule), so the score divides by it
         ex = algo.exploration

@@ -43,7 +43,8 @@ class Registry(dict):
 
 
 def typed_part(key: str, value, registry: Registry, default: str):
-    """The config dataclass of the part ``value`` names (None: ``default``'s defaults).
+    """The config dataclass of the part ``value`` names (None: ``default``'s defaults; a
+    string: that kind's defaults).
 
     Raises:
         ValueError: an unknown kind, a key the chosen kind does not have, or a
@@ -51,6 +52,8 @@ def typed_part(key: str, value, registry: Registry, default: str):
             override that selects that part instead)."""
     if value is None:
         value = {"kind": default}
+    elif isinstance(value, str):  # AlgoConfig(update="natural"): that kind's defaults
+        value = {"kind": value}
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         kind = value.kind
         cls = registry.get(kind)

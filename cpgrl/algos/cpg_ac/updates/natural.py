@@ -84,14 +84,18 @@ class FisherConfig:
 @dataclass
 class NaturalConfig(FisherConfig):
     """``algo/update=natural``. ``at``: where the NGnet's dQ/du is taken (as for
-    ``dq_du``)."""
+    ``dq_du``); ``normalize``: each episode's gradient is its ``"mean"`` over time or its
+    ``"sum"`` (the step's length is fixed, but with ``algo.episodes_per_update`` > 1 the
+    sum weights longer episodes more, which turns the step)."""
 
     kind: str = "natural"
     at: str = "executed"
+    normalize: str = "mean"
 
     def __post_init__(self):
         super().__post_init__()
         check_choice("algo.update.at", self.at, ("executed", "policy"))
+        check_choice("algo.update.normalize", self.normalize, ("mean", "sum"))
 
 
 class FisherUpdate(ActorUpdate):
@@ -126,7 +130,7 @@ class FisherUpdate(ActorUpdate):
         self.fisher = f if self.fisher is None else self.fisher + f
 
     def scale_step(self, factor: float) -> None:
-        self.step_scale = factor
+        self.step_scale *= factor
 
     def state_dict(self) -> dict:
         return {"fisher": None if self.fisher is None else self.fisher.clone(),
@@ -144,7 +148,7 @@ class NaturalUpdate(FisherUpdate):
 
     def __init__(self, cfg, actor, critic, noise, algo):
         super().__init__(cfg, actor, critic, noise, algo)
-        self.loss = CPGActorLoss(actor, critic, "mean", cfg.at)
+        self.loss = CPGActorLoss(actor, critic, cfg.normalize, cfg.at)
 
     def accumulate(self, td, bootstrap, k):
         losses = self.loss(td)
