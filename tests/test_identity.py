@@ -96,7 +96,7 @@ def test_a_config_from_before_the_parts_reads_as_its_case(runs, case):
 
 def test_an_old_run_replays_but_does_not_resume(tmp_path):
     """A folder of the old layout: load_controller gives its result's gains; resume is
-    refused in one line that says why and what does work."""
+    refused, saying why and what does work."""
     import shutil
 
     import cpgrl
@@ -107,8 +107,12 @@ def test_an_old_run_replays_but_does_not_resume(tmp_path):
     controller = cpgrl.load_controller(run)
     assert list(controller.actor.gains) == summary["result_gains"]
     assert controller.env.episode_s == 1.5  # the run's own env, from its old config.yaml
-    proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "train.py"), "resume=true",
-                           f"hydra.run.dir={run}"], capture_output=True, text=True, timeout=300,
-                          cwd=ROOT)  # fmt: skip
-    assert proc.returncode != 0
-    assert "written before the learner had parts" in proc.stderr and "Traceback" not in proc.stderr
+    # (the recipe prints a RunError as its one line: tests/test_reliability.py)
+    from hydra import compose, initialize_config_module
+
+    from cpgrl.recipes.runfolder import RunError, resumed_config
+
+    with initialize_config_module(config_module="cpgrl.conf", version_base="1.3"):
+        current = compose("train", overrides=["resume=true"])
+    with pytest.raises(RunError, match="written before the learner had parts.*walk.py from_run="):
+        resumed_config(run, current, ("algo.episodes",), overrides=["resume=true"])
