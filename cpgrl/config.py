@@ -190,6 +190,12 @@ class PPORunConfig:
 
     def __post_init__(self):
         check_run(self)
+        default = VirtualEnvConfig.__dataclass_fields__["n_substeps"].default
+        if str(self.ppo.env) == "torque" and self.env.n_substeps != default:
+            # the body env's control interval is ppo.n_substeps: env.n_substeps did nothing
+            raise ValueError(f"env.n_substeps={self.env.n_substeps} is the virtual system's "
+                             "control interval; ppo.env=torque steps the body env at "
+                             "ppo.n_substeps (5 ms by default): set that instead")  # fmt: skip
 
 
 @dataclass

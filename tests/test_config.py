@@ -139,3 +139,16 @@ def test_a_learnable_cpg_is_refused_by_the_recipes():
     with pytest.raises(ValueError, match=r"cpg\.learnable=\['beta'\]: no recipe learns"):
         TrainRunConfig(cpg=CPGConfig(learnable=["beta"]))
     assert any(n.endswith("beta") for n, _ in MatsuokaCPG(CPGConfig(learnable=["beta"])).named_parameters())
+
+
+def test_ppo_torque_refuses_the_virtual_control_interval():
+    """ppo.env=torque steps the body env at ppo.n_substeps; env.n_substeps was silently
+    ignored there (issue 31): refused, naming the key that applies."""
+    from cpgrl.baselines.ppo import PPOConfig
+    from cpgrl.config import PPORunConfig
+    from cpgrl.envs.virtual import VirtualEnvConfig
+
+    with pytest.raises(ValueError, match=r"env\.n_substeps=10 .*ppo\.n_substeps"):
+        PPORunConfig(env=VirtualEnvConfig(n_substeps=10, backend="native"), ppo=PPOConfig(env="torque"))
+    assert PPORunConfig(env=VirtualEnvConfig(n_substeps=10, backend="native"),
+                        ppo=PPOConfig(env="virtual")).env.n_substeps == 10  # fmt: skip
