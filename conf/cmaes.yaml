@@ -4,6 +4,7 @@ defaults:
   - env: virtual
   - cpg: taga
   - actor: random_small
+  - run_folder: default  # conf/run_folder/default.yaml: what every recipe's Hydra job shares
   - _self_
   - experiment: null  # conf/experiment/*.yaml: the docs' published runs
 
@@ -32,8 +33,3 @@ hydra:
   sweep:
     dir: multirun/cmaes/${now:%Y-%m-%d_%H-%M-%S}
     subdir: seed${seed}_${hydra.job.num}
-  job:
-    chdir: false
-  # the recipe writes the run's own config.yaml; Hydra's .hydra/ copy would be rewritten
-  # by every resume with the resuming command line's values
-  output_subdir: null

@@ -11,6 +11,7 @@ defaults:
   - cpg: taga
   - actor: random_small
   - logger: none
+  - run_folder: default  # conf/run_folder/default.yaml: what every recipe's Hydra job shares
   - _self_
   - experiment: null  # conf/experiment/*.yaml: the docs' published runs
 
@@ -41,8 +42,3 @@ hydra:
   sweep:
     dir: multirun/ppo/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${ppo.env}_seed${seed}_${hydra.job.num}
-  job:
-    chdir: false
-  # the recipe writes the run's own config.yaml; Hydra's .hydra/ copy would be rewritten
-  # by every resume with the resuming command line's values
-  output_subdir: null

@@ -6,6 +6,7 @@ defaults:
   - env: virtual
   - cpg: taga
   - actor: taga
+  - run_folder: default  # conf/run_folder/default.yaml: what every recipe's Hydra job shares
   - _self_
 
 seed: 0
@@ -33,6 +34,3 @@ hydra:
   sweep:
     dir: multirun/robustness/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}
-  job:
-    chdir: false
-  output_subdir: null

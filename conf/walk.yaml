@@ -6,6 +6,7 @@ defaults:
   - env: virtual
   - cpg: taga
   - actor: taga
+  - run_folder: default  # conf/run_folder/default.yaml: what every recipe's Hydra job shares
   - _self_
   - experiment: null  # conf/experiment/*.yaml: the docs' published runs
 
@@ -34,8 +35,3 @@ hydra:
   sweep:
     dir: multirun/walk/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}
-  job:
-    chdir: false
-  # the recipe writes the run's own config.yaml; Hydra's .hydra/ copy would be rewritten
-  # by every resume with the resuming command line's values
-  output_subdir: null

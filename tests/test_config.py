@@ -152,3 +152,18 @@ def test_ppo_torque_refuses_the_virtual_control_interval():
         PPORunConfig(env=VirtualEnvConfig(n_substeps=10, backend="native"), ppo=PPOConfig(env="torque"))
     assert PPORunConfig(env=VirtualEnvConfig(n_substeps=10, backend="native"),
                         ppo=PPOConfig(env="virtual")).env.n_substeps == 10  # fmt: skip
+
+
+@pytest.mark.parametrize("recipe", ["train", "walk", "cmaes", "ppo", "robustness"])
+def test_every_recipe_shares_the_run_folder_settings(recipe):
+    """conf/run_folder/default.yaml, in every recipe's defaults once (it was copied into five
+    files): the job stays in the caller's directory and Hydra writes no .hydra/ copy of
+    the config (the recipe writes the run's own)."""
+    from hydra import compose, initialize_config_module
+    from hydra.core.global_hydra import GlobalHydra
+
+    GlobalHydra.instance().clear()
+    with initialize_config_module(config_module="cpgrl.conf", version_base="1.3"):
+        cfg = compose(recipe, return_hydra_config=True)
+    assert cfg.hydra.output_subdir is None and cfg.hydra.job.chdir is False
+    assert cfg.hydra.run.dir.startswith(f"outputs/{recipe}/")
