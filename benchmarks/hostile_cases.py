@@ -57,15 +57,16 @@ def compose(config: str, overrides: list[str]):
         return hcompose(config, overrides=overrides)
 
 
-def refusal(config: str, override: str, key: str) -> tuple[bool, str]:
-    """Whether ``override`` is refused by composition or run_config with ``key`` named."""
+def refusal(config: str, override: str, key: str, base: tuple = ()) -> tuple[bool, str]:
+    """Whether ``override`` (after the overrides ``base``) is refused by composition or
+    run_config with ``key`` named."""
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
     from cpgrl.recipes.runfolder import RunError, run_config
 
     try:
-        run_config(compose(config, [override]))
+        run_config(compose(config, [*base, override]))
     except (RunError, OmegaConfBaseException, HydraException) as err:
         text = f"{err} {err.__cause__ or ''}"  # Hydra's own error says the key in its cause
         return key in text, " ".join(text.split())[:300]
@@ -117,8 +118,8 @@ def bad_config_values() -> None:
         record("bad config values", "train: logger=mlflow (not installed)", ok, msg)
 
 
-def float_keys(config: str) -> list[str]:
-    """Every float leaf of ``config``'s composed schema (dotted keys)."""
+def float_keys(config: str, overrides: tuple = ()) -> list[str]:
+    """Every float leaf of ``config``'s composed schema (dotted keys), after ``overrides``."""
     from omegaconf import DictConfig
     from omegaconf.nodes import FloatNode
 
@@ -132,8 +133,16 @@ def float_keys(config: str) -> list[str]:
             elif isinstance(child, FloatNode):
                 keys.append(f"{prefix}{k}")
 
-    walk(compose(config, []), "")
+    walk(compose(config, list(overrides)), "")
     return [k for k in keys if not k.startswith("hydra")]
+
+
+# the learner's parts other than the default ones (dq_du, action), each with what it needs:
+# their own float keys sit under algo.update / algo.exploration once selected
+PARTS = [("algo/update=advantage",), ("algo/update=natural",),
+         ("algo/update=compatible", "algo.episodes_per_update=10"),
+         ("algo/exploration=gains", "algo/update=pair", "algo.exploration.antithetic=true",
+          "algo.rollout_batch=2", "algo.episodes_per_update=2")]  # fmt: skip
 
 
 def numeric_extremes() -> None:
@@ -141,6 +150,14 @@ def numeric_extremes() -> None:
         for key in float_keys(config):
             ok, msg = refusal(config, f"{key}=nan", key)
             record("numeric extremes", f"{config}: {key}=nan", ok, msg)
+    seen = set(float_keys("train"))
+    for base in PARTS:
+        for key in float_keys("train", base):
+            if key in seen or not key.startswith("algo."):
+                continue
+            seen.add(key)
+            ok, msg = refusal("train", f"{key}=nan", key, base)
+            record("numeric extremes", f"train {base[0]}: {key}=nan", ok, msg)
 
 
 # ----------------------------------------------------------------- run folders
