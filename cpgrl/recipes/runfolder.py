@@ -493,6 +493,36 @@ class Progress:
             self._line()
 
 
+
+class EpisodesFile:
+    """A run's ``episodes.csv``, as every training recipe keeps it: rewritten atomically
+    from the history at a start or a resume (a row a kill cut is written again), then one
+    row appended and flushed per episode (a batch, for PPO) with the ``"episode"`` fault
+    point after it. ``columns`` are the method's metric names; a row with another key is
+    refused (nothing is dropped silently)."""
+
+    def __init__(self, path: Path, columns, history: list[dict]):
+        import csv
+        import io
+
+        self.columns = list(columns)
+        buf = io.StringIO(newline="")
+        w = csv.DictWriter(buf, fieldnames=self.columns)
+        w.writeheader()
+        w.writerows(history)
+        write_atomic(path, buf.getvalue())
+        self._file = open(path, "a", newline="")
+        self._writer = csv.DictWriter(self._file, fieldnames=self.columns)
+
+    def write(self, row: dict) -> None:
+        self._writer.writerow(row)
+        self._file.flush()
+        fault_point("episode")
+
+    def close(self) -> None:
+        self._file.close()
+
+
 def make_logger(cfg, out: Path, resume_from: int | None = None):
     """The run's torchrl logger (``cfg`` a :class:`cpgrl.config.LoggerConfig`) writing under
     ``<out>/logs``, or None for ``backend=none``. On a resume (``resume_from``: the episode

@@ -26,8 +26,6 @@ on past a settled result) may be changed on the command line.
 
 from __future__ import annotations
 
-import csv
-import io
 import logging
 import time
 from pathlib import Path
@@ -43,6 +41,7 @@ from cpgrl.cpg.network import free_oscillation  # noqa: E402
 from cpgrl.evaluate import evaluate_controller  # noqa: E402
 from cpgrl.evaluate import summary as eval_summary  # noqa: E402
 from cpgrl.recipes.runfolder import (  # noqa: E402
+    EpisodesFile,
     Progress,
     RunDone,
     RunError,
@@ -58,7 +57,6 @@ from cpgrl.recipes.runfolder import (  # noqa: E402
     set_threads,
     start_run,
     to_yaml,
-    write_atomic,
 )
 from cpgrl.recipes.walk import run_walk  # noqa: E402
 from cpgrl.viz.curves import learning_curves, read_episodes  # noqa: E402
@@ -68,16 +66,6 @@ log = logging.getLogger("train")
 # keys that may differ from the run's own config on resume (the budget)
 RESUMABLE = ("algo.episodes", "algo.stop_when_settled")
 METHOD = "cpg_actor_critic"
-
-def write_episodes(path: Path, rows: list[dict], columns: list[str]) -> None:
-    """Rewrite episodes.csv from the history, atomically (at start and on resume); the
-    columns are the learner's metric names (``cpgrl.algos.cpg_ac.metric_names``)."""
-    buf = io.StringIO(newline="")
-    w = csv.DictWriter(buf, fieldnames=columns)
-    w.writeheader()
-    w.writerows(rows)
-    write_atomic(path, buf.getvalue())
-
 
 def save_checkpoint(path: Path, state, cfg_yaml: str) -> None:
     """Atomic write: a killed run leaves the previous checkpoint intact."""
@@ -113,19 +101,15 @@ def run(dcfg: DictConfig) -> None:
     cfg_yaml = save_config(out, run_dcfg) if (changed or not dcfg.resume) else to_yaml(run_dcfg)
     record_invocation(out, resume=bool(dcfg.resume), from_episode=state.episode,
                       changed=changed)  # fmt: skip
-    columns = metric_names(cfg.algo, state.critic)
-    write_episodes(out / "episodes.csv", state.history, columns)
+    episodes = EpisodesFile(out / "episodes.csv", metric_names(cfg.algo, state.critic),
+                            state.history)  # fmt: skip
     logger = make_logger(cfg.logger, out, state.episode if dcfg.resume else None)
 
     # --- loop
     bar = Progress(total=cfg.algo.episodes, initial=state.episode, desc="episodes")
-    episodes_file = open(out / "episodes.csv", "a", newline="")
-    writer = csv.DictWriter(episodes_file, fieldnames=columns)
 
     def progress(m: dict) -> None:
-        writer.writerow(m)
-        episodes_file.flush()
-        fault_point("episode")
+        episodes.write(m)
         gains = " ".join(f"{m[f'a{i}']:+.2f}" for i in range(1, 9))
         bar.set_postfix_str(
             f"R={m['return']:.2f} d={m['distance_m']:.2f}m T={m['episode_length_s']:.2f}s a=[{gains}]"
@@ -135,7 +119,7 @@ def run(dcfg: DictConfig) -> None:
     result = train(state, cfg.algo, cfg.criterion, cfg.evaluation, logger=logger,
                    progress=progress, checkpoint=lambda s: save_checkpoint(ckpt, s, cfg_yaml))  # fmt: skip
     bar.close()
-    episodes_file.close()
+    episodes.close()
 
     # --- evaluate and save: the result, the first passing and the final controller
     fault_point("final_eval")

@@ -18,10 +18,7 @@ is the summary JSON.
 
 from __future__ import annotations
 
-import csv
-import io
 import logging
-from pathlib import Path
 
 import hydra
 import torch
@@ -32,6 +29,7 @@ from cpgrl.baselines.ppo import METRICS, build, cpg_gains, evaluate_policy, meth
 from cpgrl.config import PPORunConfig, WalkRunConfig  # noqa: E402
 from cpgrl.evaluate import summary as eval_summary  # noqa: E402
 from cpgrl.recipes.runfolder import (  # noqa: E402
+    EpisodesFile,
     Progress,
     RunDone,
     dumps,
@@ -45,7 +43,6 @@ from cpgrl.recipes.runfolder import (  # noqa: E402
     set_threads,
     start_run,
     to_yaml,
-    write_atomic,
 )
 from cpgrl.recipes.walk import run_walk_ppo  # noqa: E402
 
@@ -53,14 +50,6 @@ log = logging.getLogger("train_ppo")
 
 RESUMABLE = ("ppo.frames", "ppo.episodes")
 METHOD = "ppo"
-def write_rows(path: Path, rows: list[dict]) -> None:
-    buf = io.StringIO(newline="")
-    w = csv.DictWriter(buf, fieldnames=METRICS)
-    w.writeheader()
-    w.writerows(rows)
-    write_atomic(path, buf.getvalue())
-
-
 @hydra.main(version_base="1.3", config_path="pkg://cpgrl.conf", config_name="ppo")
 def main(dcfg: DictConfig) -> None:
     run_recipe("train_ppo.py", run, dcfg)
@@ -82,18 +71,14 @@ def run(dcfg: DictConfig) -> None:
         log.info("resumed %s at batch %d (%d frames)", out, state.batches, state.frames)
     cfg_yaml = save_config(out, run_dcfg) if (changed or not dcfg.resume) else to_yaml(run_dcfg)
     record_invocation(out, resume=bool(dcfg.resume), from_batch=state.batches, changed=changed)
-    write_rows(out / "episodes.csv", state.history)
+    episodes = EpisodesFile(out / "episodes.csv", METRICS, state.history)
     logger = make_logger(cfg.logger, out, state.batches if dcfg.resume else None)
 
     # --- loop
     bar = Progress(total=cfg.ppo.frames, initial=state.frames, desc="frames")
-    f = open(out / "episodes.csv", "a", newline="")
-    writer = csv.DictWriter(f, fieldnames=METRICS)
 
     def progress(row):
-        writer.writerow(row)
-        f.flush()
-        fault_point("episode")
+        episodes.write(row)
         if logger is not None:
             for k, v in row.items():
                 if isinstance(v, (int, float, bool)) and k != "batch" and v == v:
@@ -108,7 +93,7 @@ def run(dcfg: DictConfig) -> None:
 
     result = run_ppo(state, cfg.env, cfg.cpg, cfg.ppo, cfg.criterion, progress, save)
     bar.close()
-    f.close()
+    episodes.close()
 
     # --- evaluate and save: the final policy, and the first that walked
     fault_point("final_eval")
