@@ -407,9 +407,6 @@ def test_an_unknown_logger_is_refused(tmp_path):
     assert not (tmp_path / "episodes.csv").exists()
 
 
-# the cluster launcher's path (joblib's, the docs' sweeps, stays in CI): slow-marked to keep
-# CI clear of its 900 s limit (939 s measured 2026-12-22 with it, under load); -m slow runs it
-@pytest.mark.slow
 def test_the_cluster_path_runs_through_submitit_locally(tmp_path):
     """The SLURM preset's launcher (submitit), with its local executor: each job pickled,
     run in its own process and folder, and gathered by summarize.py over the sweep."""
