@@ -31,7 +31,6 @@ def check(report: dict, kills: int) -> None:
     assert report["identical"] and report["summary_identical"]
 
 
-@pytest.mark.slow  # 40+ s: .ci/run measured 939 s of its 900 on 2026-12-19
 def test_four_kills_leave_the_uninterrupted_run(tmp_path):
     report = inject(tmp_path, kills=4, episodes=30, timeout=600)
     check(report, 4)

@@ -48,7 +48,6 @@ def test_the_wheel_holds_every_file_of_the_package_and_the_console_scripts(tmp_p
     assert not set(package) - set(names), sorted(set(package) - set(names))
 
 
-@pytest.mark.slow  # 40+ s: .ci/run measured 939 s of its 900 on 2026-12-19
 def test_the_wheel_in_a_fresh_venv_trains_from_an_empty_folder_by_its_console_script(tmp_path):
     wheel, _ = build_wheel(tmp_path)
     # pip install <wheel> into a fresh venv (not editable). The dependencies come from this

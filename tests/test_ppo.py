@@ -127,9 +127,8 @@ def rows(path: Path) -> list[dict]:
         return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(f)]
 
 
-# the CPG policy's resume is the same code path with another actor: slow-marked to keep CI
-# (900 s) clear of its limit (869 s measured 2026-12-19); run with -m slow
-@pytest.mark.parametrize("kind", ["torque", pytest.param("cpg", marks=pytest.mark.slow)])
+# (the CPG policy's case was slow-marked for CI's time until the tests ran on both cores)
+@pytest.mark.parametrize("kind", ["torque", "cpg"])
 def test_a_killed_run_resumes_to_the_uninterrupted_one(tmp_path, kind):
     """SIGKILL after the third batch's row (before its checkpoint), then resume=true: the
     log, the counts and the final policy's evaluation are the uninterrupted run's."""

@@ -158,7 +158,6 @@ def test_resume_auto_decides_per_folder(tmp_path):
             start(tmp_path / "bad", "resume=maybe")
 
 
-@pytest.mark.slow  # about 40-70 s: CI (900 s) measured 869 s on 2026-12-19 with it
 def test_resume_auto_finishes_a_sweep_interrupted_part_way(tmp_path):
     """A two-seed multirun whose seed 0 finished and whose seed 1 never started, run again
     with resume=auto (what reproduce.py passes): seed 0's run is left as it is (its files
@@ -324,7 +323,6 @@ def test_every_bad_value_is_refused_by_the_runs_first_step(tmp_path):
     assert cfg.algo.episodes == 4  # the oracle: the good config does start
 
 
-@pytest.mark.slow  # about 40-70 s: CI (900 s) measured 869 s on 2026-12-19 with it
 def test_from_taga_gains_the_first_walk_test_passes(tmp_path):
     """Taga's gains walk: the first walk test passes and first_walk/ is drawn."""
     args = ["actor.preset=taga", "algo.episodes=2", "algo.eval_every=1", "env.episode_s=0.5",
