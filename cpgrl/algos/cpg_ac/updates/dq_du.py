@@ -78,6 +78,14 @@ def critic_stats(losses) -> dict:
     return {"q_mean": float(losses["q_mean"]), "dq_du_norm": float(losses["dq_du_norm"])}
 
 
+def dq_du_share(loss: CPGActorLoss, td, k: int) -> dict:
+    """One episode's share of the paper's gradient: ``1/k`` of it into the actor's
+    ``.grad`` (accumulated over an update group of ``k``), and the critic's view."""
+    losses = loss(td)
+    (losses["loss_actor"] / k).backward()
+    return critic_stats(losses)
+
+
 @UPDATES.register
 class DqDuUpdate(OptimizerUpdate):
     kind = "dq_du"
@@ -89,6 +97,4 @@ class DqDuUpdate(OptimizerUpdate):
         self.loss = CPGActorLoss(actor, critic, cfg.normalize, cfg.at)
 
     def accumulate(self, td, bootstrap, k):
-        losses = self.loss(td)
-        (losses["loss_actor"] / k).backward()  # gradients accumulate over k episodes
-        return critic_stats(losses)
+        return dq_du_share(self.loss, td, k)

@@ -14,7 +14,7 @@ import torch
 from tensordict import TensorDictBase
 
 from cpgrl.algos.cpg_ac.updates.base import UPDATES, ActorUpdate, learned
-from cpgrl.algos.cpg_ac.updates.dq_du import CPGActorLoss, critic_stats
+from cpgrl.algos.cpg_ac.updates.dq_du import CPGActorLoss, dq_du_share
 from cpgrl.cpg.feedback import FeedbackActor
 from cpgrl.validation import check_choice, check_float
 
@@ -151,10 +151,9 @@ class NaturalUpdate(FisherUpdate):
         self.loss = CPGActorLoss(actor, critic, cfg.normalize, cfg.at)
 
     def accumulate(self, td, bootstrap, k):
-        losses = self.loss(td)
-        (losses["loss_actor"] / k).backward()  # gradients accumulate over k episodes
+        stats = dq_du_share(self.loss, td, k)  # the NGnet's gradient, then its metric
         self.add_fisher(td, k)
-        return critic_stats(losses)
+        return stats
 
     def step(self) -> dict:
         stats = natural_step(self.actor, self.fisher, self.cfg.step, self.cfg.fisher_damping,
