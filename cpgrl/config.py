@@ -27,6 +27,7 @@ from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs.virtual import VirtualEnvConfig
 from cpgrl.evaluate import EvalConfig
 from cpgrl.gait import WalkCriterion
+from cpgrl.protocol import ProtocolConfig
 from cpgrl.robustness import BatteryConfig
 from cpgrl.validation import check_choice, check_float, check_int, choice_enum
 
@@ -143,6 +144,7 @@ class TrainRunConfig:
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     video: VideoConfig = field(default_factory=VideoConfig)
     evaluation: EvalConfig = field(default_factory=EvalConfig)
+    protocol: ProtocolConfig = field(default_factory=ProtocolConfig)
     seed: int = 0
     resume: Any = False  # true, false or "auto" (runfolder.start_run)
     torch_threads: int = 1  # torch and the native physics kernel (set_threads)
@@ -162,6 +164,7 @@ class CMAESRunConfig:
     cmaes: CMAESConfig = field(default_factory=CMAESConfig)
     criterion: WalkCriterion = field(default_factory=WalkCriterion)
     evaluation: EvalConfig = field(default_factory=EvalConfig)
+    protocol: ProtocolConfig = field(default_factory=ProtocolConfig)
     video: VideoConfig = field(default_factory=lambda: VideoConfig(enabled=False))
     seed: int = 0
     torch_threads: int = 1  # torch and the native physics kernel (set_threads)

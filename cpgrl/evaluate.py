@@ -184,7 +184,8 @@ def trajectory_metrics(traj: dict, criterion: WalkCriterion | None = None,
     height = traj["hip_height"][:, 0] if "hip_height" in traj else traj["hip_pos"][:, 1]
     metrics = gait_metrics(traj["time"], traj["hip_pos"][:, 0], height, traj["theta"],
                            traj["contact"], bool(traj["fell"][0]),
-                           window_s=criterion.window_s if window_s is None else window_s)  # fmt: skip
+                           window_s=criterion.window_s if window_s is None else window_s,
+                           criterion=criterion)  # fmt: skip
     if window_s is None or window_s == criterion.window_s:
         metrics["walks"], metrics["walk_failures"] = walks(metrics, criterion)
     return metrics
@@ -260,15 +261,21 @@ def evaluate(make_env: Callable[[list[list[Perturbation]], float], object], poli
 
 
 def controller_env_factory(env_config: VirtualEnvConfig, cpg_config: CPGConfig):
-    """``make_env`` of :func:`evaluate` for the virtual system: batched, noise-free, the
-    configured world (terrain, and the config's perturbations before the protocol's)."""
+    """``make_env`` of :func:`evaluate` and of :mod:`cpgrl.protocol` for the virtual
+    system: batched, noise-free, the configured world (terrain, and the config's
+    perturbations before the protocol's); ``starts``: each sub-env's ``(q, dq)`` (None:
+    the reference start)."""
 
-    def make_env(per_env: list[list[Perturbation]], duration_s: float):
+    def make_env(per_env: list[list[Perturbation]], duration_s: float, starts=None):
         cfg = dataclasses.replace(env_config, episode_s=duration_s, init_noise=0.0)
         env = VirtualBipedEnv(
             cfg, cpg_config, batch_size=(len(per_env),) if len(per_env) > 1 else ()
         )
         env.set_perturbations([[*cfg.perturbations, *ps] for ps in per_env])
+        if starts is not None and any(s is not None for s in starts):
+            from cpgrl.envs.body import REFERENCE_Q0
+
+            env.set_start_states([(REFERENCE_Q0, (0.0,) * 6) if s is None else s for s in starts])
         return env
 
     return make_env

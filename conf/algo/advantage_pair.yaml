@@ -2,8 +2,7 @@
 # mirrored pair (a + delta, a - delta) steps the gains by mean_t (G_t^+ - G_t^-) delta /
 # sigma^2, G_t the 40-step return the critic bootstraps; the pair's mean is even in delta, a
 # zero-mean baseline, which the critic's V(S_t) is not. Measured in docs/learning.md ("A
-# zero-mean baseline"). Its result (the controller a run returns) is ranked by the weaker of
-# the two push directions first (result_rank=weaker; only which controller is kept changes).
+# zero-mean baseline").
 #   python experiments/train.py algo=advantage_pair
 defaults:
   - exploration: gains
@@ -17,4 +16,3 @@ rollout_batch: 2
 episodes_per_update: 2
 nstep: 40
 step_after_walk: 0.1
-result_rank: weaker

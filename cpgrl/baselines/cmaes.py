@@ -4,9 +4,13 @@ One candidate = one noise-free episode of the virtual system from the reference 
 condition (the same reward and episode limit as the CPG-actor-critic); the fitness is
 the episode's return. A generation's candidates run side by side in one batched env
 (:class:`~cpgrl.cpg.feedback.FeedbackPopulation`: each row acts exactly as that
-candidate alone, so the search is the same as one episode at a time). The walk test (:mod:`cpgrl.gait`) runs on the distribution mean
-after every generation, so "episodes to walk" counts the training episodes spent before
-the mean first passes.
+candidate alone, so the search is the same as one episode at a time). The walk test
+(:mod:`cpgrl.gait`) runs on the distribution mean after every generation, so "episodes to
+walk" counts the training episodes spent before the mean first passes; the mean's walk
+tests feed the benchmark's result tracker (:class:`cpgrl.protocol.ResultTracker`, the
+learner's own rule), and every simulated second is spent on the run's budget ledger,
+which records the result at the protocol's marks. The search goes on past its first walk
+until the ledger's last mark (or ``cmaes.episodes``).
 """
 
 from __future__ import annotations
@@ -29,8 +33,8 @@ from cpgrl.cpg.feedback import (
 )
 from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
-from cpgrl.evaluate import evaluate_walk
 from cpgrl.gait import WalkCriterion
+from cpgrl.protocol import Ledger, ProtocolConfig, ResultTracker, controller_walk_test
 from cpgrl.validation import check_float, check_int
 
 log = logging.getLogger(__name__)
@@ -39,18 +43,24 @@ log = logging.getLogger(__name__)
 @dataclass
 class CMAESConfig:
     """Args:
-    episodes: the budget of training episodes (candidates evaluated).
+    episodes: a cap on the training episodes (candidates evaluated); the protocol's
+        last budget mark ends the run first at the default.
     sigma0: initial step size (gain units, this model's scale).
     popsize: candidates per generation (``None``: CMA-ES's default, 10 for 8 dims).
     bound: box on the gains, as for the actor.
     stop_on_walk: stop at the first passed walk test.
+    result_every, settle_after, stop_when_settled: the result tracker's, as the
+        learner's (``algo.*``, the same defaults).
     """
 
-    episodes: int = 1000
+    episodes: int = 100_000
     sigma0: float = 1.0
     popsize: int | None = None
     bound: float = 10.0
-    stop_on_walk: bool = True
+    stop_on_walk: bool = False
+    result_every: int = 100
+    settle_after: int = 20
+    stop_when_settled: bool = True
 
     def __post_init__(self):
         check_int("cmaes.episodes", self.episodes, 1)
@@ -58,6 +68,8 @@ class CMAESConfig:
         if self.popsize is not None:  # None is cma's own default; 0 is not a size
             check_int("cmaes.popsize", self.popsize, 2, 10_000)
         check_float("cmaes.bound", self.bound, 0.0, lo_open=True)
+        check_int("cmaes.result_every", self.result_every, 1)
+        check_int("cmaes.settle_after", self.settle_after, 1)
         if self.sigma0 > 2 * self.bound:
             raise ValueError(f"cmaes.sigma0={self.sigma0:g} is wider than the whole box "
                              f"[-{self.bound:g}, {self.bound:g}] (cmaes.bound): lower it")  # fmt: skip
@@ -66,7 +78,17 @@ class CMAESConfig:
 # the per-episode metrics of a run (one row per candidate; the walk test's columns on a
 # generation's last row): episodes.csv's header
 METRICS = ("episode", "return", "distance_m", "episode_length_s", *[f"a{i}" for i in range(1, 9)],
-           "eval_walks", "eval_distance_m", "eval_speed_mps", "eval_time_s", "wall_s")  # fmt: skip
+           "eval_walks", "eval_distance_m", "eval_speed_mps", "eval_time_s", "select_fraction",
+           "result_episode", "train_sim_s", "eval_sim_s", "wall_s")  # fmt: skip
+
+
+@dataclass
+class SearchState:
+    """The result tracker's state of a search (:class:`cpgrl.protocol.ResultTracker`)."""
+
+    result: dict | None = None
+    held: int = 0
+    settled: dict | None = None
 
 
 def population_returns(env: VirtualBipedEnv, gains: np.ndarray) -> list[dict]:
@@ -97,17 +119,24 @@ def run_cmaes(
     seed: int,
     criterion: WalkCriterion | None = None,
     progress: Callable[[dict], None] | None = None,
+    protocol: ProtocolConfig | None = None,
 ) -> dict:
     """Minimise -return over the gains from ``actor_cfg``'s initial gains; each
     generation's candidates are one batched rollout.
 
     Returns:
-        ``{"walked", "episodes_to_walk", "episodes", "final_gains", "history"}`` with one
-        history row per episode (candidate).
+        ``{"walked", "episodes_to_walk", "episodes", "final_gains", "result", "settled",
+        "budget", "anytime", "history"}`` with one history row per episode (candidate).
     """
     import cma
 
     criterion = criterion or WalkCriterion()
+    protocol = protocol or ProtocolConfig()
+    ledger = Ledger(protocol.budgets_s())
+    track = SearchState()
+    tracker = ResultTracker(protocol, criterion, env_cfg, cpg_cfg, cfg.result_every,
+                            cfg.settle_after, batch=1)  # fmt: skip
+    current = lambda: tracker.current(track)  # noqa: E731
     actor = FeedbackActor(actor_cfg)
     x0 = initial_gains(actor_cfg).double().numpy()
     opts = {"seed": seed + 1, "bounds": [-cfg.bound, cfg.bound], "verbose": -9}
@@ -117,15 +146,22 @@ def run_cmaes(
     env = VirtualBipedEnv(dataclasses.replace(env_cfg, init_noise=0.0), cpg_cfg,
                           batch_size=(es.popsize,), seed=seed)  # fmt: skip
     history, first_walk, first_walk_gains, n = [], None, None, 0
-    while n < cfg.episodes and not (cfg.stop_on_walk and first_walk is not None):
+
+    def stop() -> bool:
+        return (n >= cfg.episodes or ledger.exhausted
+                or (cfg.stop_on_walk and first_walk is not None)
+                or (cfg.stop_when_settled and track.settled is not None))  # fmt: skip
+
+    while not stop():
         cands = es.ask()
         t0 = time.perf_counter()
         results = population_returns(env, np.asarray(cands))
         wall = (time.perf_counter() - t0) / len(cands)
         fits = []
         for x, info in zip(cands, results):
-            if n >= cfg.episodes:
+            if n >= cfg.episodes or ledger.exhausted:
                 break
+            ledger.spend("train", info["episode_length_s"], current, episodes=1)
             fits.append(-info["return"])
             row = {"episode": n, **info, "wall_s": wall,
                    **{f"a{i + 1}": float(g) for i, g in enumerate(x)}}  # fmt: skip
@@ -141,19 +177,30 @@ def run_cmaes(
             actor.gains.copy_(
                 torch.as_tensor(np.clip(es.mean, -cfg.bound, cfg.bound), dtype=torch.float32)
             )
-        ev = evaluate_walk(env_cfg, cpg_cfg, actor, criterion)
-        history[-1]["wall_s"] += time.perf_counter() - t0
-        history[-1].update(eval_walks=ev["walks"], eval_distance_m=ev["distance_m"],
-                           eval_speed_mps=ev["mean_speed_mps"], eval_time_s=ev["time_survived_s"])  # fmt: skip
-        if ev["walks"] and first_walk is None:
+        ev, _ = controller_walk_test(env_cfg, cpg_cfg, actor, criterion, protocol)
+        ledger.spend("eval", ev["sim_s"], current)
+        last = history[-1]
+        last.update(eval_walks=ev["walks"], eval_distance_m=ev["distance_m"],
+                    eval_speed_mps=ev["mean_speed_mps"], eval_time_s=ev["time_survived_s"])  # fmt: skip
+        first = ev["walks"] and first_walk is None
+        if first:
             first_walk = n
             first_walk_gains = [float(g) for g in actor.gains.detach()]
+        tracker.track(track, actor, ev, first, n - 1, last, ledger)
+        last.update(train_sim_s=ledger.train_s, eval_sim_s=ledger.eval_s)
+        last["wall_s"] += time.perf_counter() - t0
+    ledger.finish(current)
+    res = tracker.current(track)
     return {
         "walked": first_walk is not None,
         "episodes_to_walk": first_walk,
         "episodes": n,
         "first_walk_gains": first_walk_gains,
         "final_gains": [float(g) for g in np.clip(es.mean, -cfg.bound, cfg.bound)],
+        "result": None if res is None else {**res, "selection": track.result["evaluation"]},
+        "settled": track.settled,
+        "budget": ledger.summary(),
+        "anytime": ledger.anytime,
         "history": history,
         "state": {"es": es, "episodes": n, "first_walk": first_walk},  # picklable, for a checkpoint
     }

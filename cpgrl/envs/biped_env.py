@@ -195,6 +195,7 @@ class TagaBipedEnv(EnvBase):
         self._steps = np.zeros(self.n_envs, dtype=np.int64)
         self._dead = np.zeros(self.n_envs, dtype=bool)  # blown up, waiting for a reset
         self._rng = np.random.default_rng(seed)
+        self._starts = None  # per sub-env (q, dq) in place of the reference start
         # done flags (fall, terminated, truncated, nonfinite) of the last step
         self._last_done = tuple(np.zeros(self.n_envs, dtype=bool) for _ in range(4))
         self._last_buf = None  # the float outputs of the last step (all finite)
@@ -261,6 +262,22 @@ class TagaBipedEnv(EnvBase):
         self._push = perturbations.push_schedule(self._perturbations)
         self._loads = perturbations.schedule(self._perturbations, "load")
 
+    def set_start_states(self, per_env: list[tuple] | None) -> None:
+        """Give each sub-env its own start state ``(q, dq)`` (six numbers each; e.g.
+        :func:`cpgrl.envs.body.perturbed_start`) in place of the reference initial
+        condition, from the next reset on (``env.init_noise`` still adds to it);
+        None: the reference again."""
+        if per_env is None:
+            self._starts = None
+            return
+        if len(per_env) != self.n_envs:
+            raise ValueError(f"set_start_states needs {self.n_envs} (q, dq) pairs, got {len(per_env)}")
+        starts = np.asarray([[*q, *dq] for q, dq in per_env], dtype=np.float64)
+        if starts.shape != (self.n_envs, 12) or not np.isfinite(starts).all():
+            raise ValueError("each start state must be six finite q and six finite dq; got "
+                             f"an array of shape {starts.shape}")  # fmt: skip
+        self._starts = starts
+
     def _begin_interval_due(self, t0: np.ndarray, stepping: np.ndarray) -> None:
         """Perturbations that act from this interval on (a subclass adds its own)."""
         if self._loads is not None:
@@ -302,18 +319,21 @@ class TagaBipedEnv(EnvBase):
         return np.clip(a, self._bounds[1], self._bounds[2])
 
     # ------------------------------------------------------------------ reset / step
-    def _initial_state(self) -> tuple[np.ndarray, np.ndarray]:
-        q = np.array(body.REFERENCE_Q0)
+    def _initial_state(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        if self._starts is None:
+            q, dq = np.array(body.REFERENCE_Q0), np.zeros(6)
+        else:
+            q, dq = self._starts[i, :6].copy(), self._starts[i, 6:].copy()
         if self.config.init_noise > 0:
             q[2:] += self._rng.normal(0.0, self.config.init_noise, size=4)
-        return q, np.zeros(6)
+        return q, dq
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = np.ones(self.n_envs, dtype=bool)
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(self.n_envs, -1).any(-1).cpu().numpy()
         idx = np.flatnonzero(mask)
-        starts = [self._initial_state() for _ in idx]
+        starts = [self._initial_state(int(i)) for i in idx]
         q = np.array([s[0] for s in starts]).reshape(len(idx), 6)
         dq = np.array([s[1] for s in starts]).reshape(len(idx), 6)
         if self._loads is not None:

@@ -39,6 +39,27 @@ JOINT_NAMES = ("hip_x", "hip_z", "hip_r", "knee_r", "hip_l", "knee_l")
 REFERENCE_Q0 = (0.0, 1.09, -0.05 * math.pi, 0.07 * math.pi, -0.05 * math.pi, 0.07 * math.pi)
 START_HIP_HEIGHT = REFERENCE_Q0[1]  # m
 
+
+def foot_heights(q) -> tuple[float, float]:
+    """The two feet's heights (m) above z = 0 at the generalized state ``q`` (flat
+    ground; angles from the vertical)."""
+    hz = q[1]
+    return tuple(hz - THIGH_LENGTH * math.cos(q[2 + leg]) - SHANK_LENGTH * math.cos(q[4 + leg])
+                 for leg in (0, 1))  # fmt: skip
+
+
+def perturbed_start(d_theta, d_rate) -> tuple[list[float], list[float]]:
+    """The reference initial condition with its four angles moved by ``d_theta`` (rad)
+    and the four angular rates set to ``d_rate`` (rad/s), the hip at rest; the hip is
+    raised or lowered so the lower foot keeps the reference's clearance (the right
+    foot's 3.5 mm), so no foot starts in the ground. Returns ``(q, dq)``."""
+    q = list(REFERENCE_Q0)
+    clearance = min(foot_heights(q))
+    for k in range(4):
+        q[2 + k] += float(d_theta[k])
+    q[1] += clearance - min(foot_heights(q))
+    return q, [0.0, 0.0, *(float(w) for w in d_rate)]
+
 # ---------------------------------------------------------------- measurement vector
 MEASUREMENTS = (
     "hip_x", "hip_z",

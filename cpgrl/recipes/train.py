@@ -90,7 +90,7 @@ def run(dcfg: DictConfig) -> None:
     set_threads(cfg.torch_threads)
 
     # --- build env, actor, critic, optimiser (and restore the checkpoint's state)
-    state = build(cfg.env, cfg.cpg, cfg.actor, cfg.critic, cfg.algo, cfg.seed)
+    state = build(cfg.env, cfg.cpg, cfg.actor, cfg.critic, cfg.algo, cfg.seed, cfg.protocol)
     if saved is not None:
         state.load_state_dict(saved["state"])
         log.info("resumed %s at episode %d", out, state.episode)
@@ -116,7 +116,7 @@ def run(dcfg: DictConfig) -> None:
         )
         bar.update(1)
 
-    result = train(state, cfg.algo, cfg.criterion, cfg.evaluation, logger=logger,
+    result = train(state, cfg.algo, cfg.criterion, cfg.protocol, logger=logger,
                    progress=progress, checkpoint=lambda s: save_checkpoint(ckpt, s, cfg_yaml))  # fmt: skip
     bar.close()
     episodes.close()
@@ -128,20 +128,21 @@ def run(dcfg: DictConfig) -> None:
     )
     res = result["result"]
     controllers = {
-        "result": None if res is None else (res["gains"], res["w_act"], res["evaluation"]),
+        "result": None if res is None else (res["gains"], res["w_act"]),
         "first_walk": None if result["first_walk_gains"] is None
-        else (result["first_walk_gains"], result["first_walk_w_act"], None),
-        "final": (result["final_gains"], result["final_w_act"], None),
+        else (result["first_walk_gains"], result["first_walk_w_act"]),
+        "final": (result["final_gains"], result["final_w_act"]),
     }  # fmt: skip
     evaluations = {}
     for name, ctrl in controllers.items():
         if ctrl is None:
             evaluations[name] = None
             continue
-        gains, w_act, known = ctrl
+        gains, w_act = ctrl
         actor = ActorConfig(gains=gains, w_act=w_act)
-        evaluations[name] = dict(known or eval_summary(evaluate_controller(
-            cfg.env, cfg.cpg, FeedbackActor(actor), cfg.evaluation, cfg.criterion)))  # fmt: skip
+        # the gait's description (cpgrl.evaluate), not the benchmark's report set
+        evaluations[name] = eval_summary(evaluate_controller(
+            cfg.env, cfg.cpg, FeedbackActor(actor), cfg.evaluation, cfg.criterion))  # fmt: skip
         if w_act is not None:  # a learned W_act must leave the CPG an oscillator
             evaluations[name]["cpg_free_oscillation"] = free_oscillation(cfg.cpg, w_act)
         (out / name).mkdir(exist_ok=True)
@@ -165,6 +166,8 @@ def run(dcfg: DictConfig) -> None:
         "result_gains": None if res is None else res["gains"],
         "result_w_act": None if res is None else res["w_act"],
         "result_episode": None if res is None else res["episode"],
+        # the result tracker's selection-set numbers (cpgrl.protocol), when it ran them
+        "result_selection": None if res is None else res["evaluation"],
         "first_walk_gains": result["first_walk_gains"],
         "first_walk_w_act": result["first_walk_w_act"],
         "final_gains": result["final_gains"],
@@ -175,6 +178,9 @@ def run(dcfg: DictConfig) -> None:
             "passed": sum(bool(m["eval_walks"]) for m in last),
             "of": len(last),
         },  # fmt: skip
+        # every simulated second the run spent, and its result at each budget mark
+        "budget": result["budget"],
+        "anytime": result["anytime"],
         "seed": cfg.seed,
         "wall_s": round(time.perf_counter() - t_start, 1),
         "run_dir": str(out),

@@ -4,9 +4,10 @@
     python experiments/train_cmaes.py -m seed=0,1,2,3,4
 
 Writes config.yaml, episodes.csv (one row per candidate episode), checkpoint.pt (the
-CMA-ES state at the end: a run takes about a minute, so there is no resume), summary.json,
-and final/ (walk.py's pictures of the final mean: CMA-ES's result); the last stdout line is
-the summary.
+CMA-ES state at the end: there is no resume), summary.json (with the budget spent and the
+result at each budget mark, cpgrl.protocol), and result/, first_walk/, final/ (walk.py's
+pictures of the tracked result, the first walking mean and the final mean); the last
+stdout line is the summary.
 """
 
 from __future__ import annotations
@@ -55,7 +56,8 @@ def run(dcfg: DictConfig) -> None:
         bar.set_postfix_str(f"R={row['return']:.2f} d={row['distance_m']:.2f}m")
         bar.update(1)
 
-    result = run_cmaes(cfg.env, cfg.cpg, cfg.actor, cfg.cmaes, cfg.seed, cfg.criterion, progress)
+    result = run_cmaes(cfg.env, cfg.cpg, cfg.actor, cfg.cmaes, cfg.seed, cfg.criterion, progress,
+                       cfg.protocol)  # fmt: skip
     bar.close()
     # written once at the end: a generation's walk-test columns are filled after its rows
     with open(out / "episodes.csv", "w", newline="") as f:
@@ -64,19 +66,31 @@ def run(dcfg: DictConfig) -> None:
         writer.writerows(result["history"])
     # the CMA-ES object itself, in the project's checkpoint format (cpgrl.checkpoint.load)
     checkpoint.save(out / "checkpoint.pt", "cmaes", to_yaml(dcfg), result["state"])
-    learned = out / "final"
-    learned.mkdir(exist_ok=True)
-    final = ActorConfig(gains=result["final_gains"])
-    run_walk(WalkRunConfig(env=cfg.env, cpg=cfg.cpg, actor=final, criterion=cfg.criterion,
-                           video=cfg.video, seed=cfg.seed), learned)  # fmt: skip
-    evaluation = evaluate_controller(cfg.env, cfg.cpg, FeedbackActor(final), cfg.evaluation,
-                                     cfg.criterion)  # fmt: skip
+    res = result["result"]
+    controllers = {"final": result["final_gains"], "result": None if res is None else res["gains"],
+                   "first_walk": result["first_walk_gains"]}  # fmt: skip
+    evaluations = {}
+    for name, gains in controllers.items():
+        if gains is None:
+            evaluations[name] = None
+            continue
+        actor = ActorConfig(gains=gains)
+        (out / name).mkdir(exist_ok=True)
+        run_walk(WalkRunConfig(env=cfg.env, cpg=cfg.cpg, actor=actor, criterion=cfg.criterion,
+                               video=cfg.video, seed=cfg.seed), out / name)  # fmt: skip
+        # the gait's description (cpgrl.evaluate), not the benchmark's report set
+        evaluations[name] = eval_summary(evaluate_controller(
+            cfg.env, cfg.cpg, FeedbackActor(actor), cfg.evaluation, cfg.criterion))  # fmt: skip
     summary = {"method": "cmaes", "control_interval_s": cfg.env.control_dt,
                "walked": result["walked"], "episodes_to_walk": result["episodes_to_walk"],
                "episodes": result["episodes"], "final_gains": result["final_gains"],
-               "result_gains": result["final_gains"], "first_walk_gains": result["first_walk_gains"],
-               "final": eval_summary(evaluation), "result": eval_summary(evaluation), "seed": cfg.seed,
-               "wall_s": round(time.perf_counter() - t0, 1), "run_dir": str(out)}  # fmt: skip
+               "result_gains": None if res is None else res["gains"],
+               "result_episode": None if res is None else res["episode"],
+               "result_selection": None if res is None else res["selection"],
+               "first_walk_gains": result["first_walk_gains"], "settled": result["settled"],
+               **evaluations, "budget": result["budget"], "anytime": result["anytime"],
+               "seed": cfg.seed, "wall_s": round(time.perf_counter() - t0, 1),
+               "run_dir": str(out)}  # fmt: skip
     finish(out, summary)
 
 

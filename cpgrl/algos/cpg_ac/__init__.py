@@ -4,7 +4,8 @@
 - :mod:`~cpgrl.algos.cpg_ac.updates`: the actor update, one module per rule
   (``algo/update``);
 - the critic: :mod:`cpgrl.algos.critics` (``critic``);
-- :mod:`~cpgrl.algos.cpg_ac.result`: which controller a run returns;
+- which controller a run returns: :class:`cpgrl.protocol.ResultTracker` (the
+  benchmark's selection rule, shared with the search baselines);
 - :mod:`~cpgrl.algos.cpg_ac.loop`: the two phases per batch, wiring the parts;
 - :mod:`~cpgrl.algos.cpg_ac.config`: the loop's config, which selects the parts by kind.
 """
@@ -20,7 +21,6 @@ from cpgrl.algos.cpg_ac.exploration import (
     make_exploration,
 )
 from cpgrl.algos.cpg_ac.loop import TrainState, build, metric_names, train
-from cpgrl.algos.cpg_ac.result import ResultTracker, result_score
 from cpgrl.algos.cpg_ac.updates import (
     UPDATES,
     ActorUpdate,
@@ -32,5 +32,5 @@ from cpgrl.algos.cpg_ac.updates import (
 
 __all__ = ["AlgoConfig", "EXPLORATIONS", "ActionNoiseConfig", "FlexorNoise", "GainNoise",
            "GainNoiseConfig", "exploration_policy", "make_exploration", "TrainState", "build",
-           "metric_names", "train", "ResultTracker", "result_score", "UPDATES", "ActorUpdate",
+           "metric_names", "train", "UPDATES", "ActorUpdate",
            "CPGActorLoss", "CPGAdvantageLoss", "nstep_advantage", "pair_backward"]  # fmt: skip

@@ -11,7 +11,7 @@ from typing import Any, ClassVar
 from cpgrl.algos.cpg_ac.exploration import EXPLORATIONS
 from cpgrl.algos.cpg_ac.parts import typed_part
 from cpgrl.algos.cpg_ac.updates import UPDATES
-from cpgrl.validation import check_choice, check_float, check_int
+from cpgrl.validation import check_float, check_int
 
 
 @dataclass
@@ -43,14 +43,12 @@ class AlgoConfig:
             walking controller to one that falls after 5 s.
         eval_every: run the walk test every this many episodes, and also after any
             episode that reaches the time limit (at most once per ``eval_min_gap``).
-        result_every, result_rank, settle_after: the result tracker's
-            (:class:`cpgrl.algos.cpg_ac.result.ResultTracker`): a controller that passes
-            the walk test is put through the push protocol at its first pass and then at
-            most every ``result_every`` episodes; the pushes rank walking controllers by
-            ``sum`` (the largest survived forward plus backward) or ``weaker`` (the
-            smaller of the two first); a walking result not beaten for ``settle_after``
-            walk tests in a row is settled. Only which controller is kept changes, never
-            the learning.
+        result_every, settle_after: the result tracker's
+            (:class:`cpgrl.protocol.ResultTracker`): a controller that passes the walk
+            test is put through the protocol's selection set at its first pass and then
+            at most every ``result_every`` episodes (each costs budget); a walking result
+            not beaten for ``settle_after`` walk tests in a row is settled. Only which
+            controller is kept changes, never the learning.
         stop_when_settled: end training there (False: run the whole budget).
         stop_on_walk: end training at the first passed walk test.
         checkpoint_every: call the checkpoint callback every this many episodes.
@@ -70,7 +68,6 @@ class AlgoConfig:
     eval_every: int = 10
     eval_min_gap: int = 10
     result_every: int = 100
-    result_rank: str = "sum"
     settle_after: int = 20
     stop_when_settled: bool = True
     stop_on_walk: bool = False
@@ -90,7 +87,6 @@ class AlgoConfig:
         check_int("algo.eval_every", self.eval_every, 1)
         check_int("algo.eval_min_gap", self.eval_min_gap, 0)
         check_int("algo.result_every", self.result_every, 1)
-        check_choice("algo.result_rank", self.result_rank, ("sum", "weaker"))
         check_int("algo.settle_after", self.settle_after, 1)
         check_int("algo.checkpoint_every", self.checkpoint_every, 1)
         if self.exploration.antithetic and (self.rollout_batch < 2 or self.rollout_batch % 2):

@@ -5,7 +5,10 @@ Phase 1 rolls out the virtual system with the actor fixed plus the exploration (
 turn: the critic's on-line EM over it in time order towards its n-step target (the critic
 does not act, so this equals updating during the rollout), then the actor update's share
 (:mod:`cpgrl.algos.cpg_ac.updates`), a step at the end of each update group, the walk
-test when due and the result tracker after it.
+test when due and the result tracker after it. Every simulated second (the episodes, the
+walk tests, the result tracker's selection trials) is spent on the run's budget ledger
+(:class:`cpgrl.protocol.Ledger`), which records the result at the protocol's budget marks;
+the run stops at the last mark.
 
 :func:`train` returns metrics; it writes no files. Logging, progress and checkpoint I/O
 are injected (a TorchRL logger, a progress callback, a checkpoint callback).
@@ -25,21 +28,20 @@ from tensordict import TensorDictBase
 
 from cpgrl.algos.cpg_ac.config import AlgoConfig
 from cpgrl.algos.cpg_ac.exploration import Exploration, exploration_policy, make_exploration
-from cpgrl.algos.cpg_ac.result import ResultTracker, actor_copy
 from cpgrl.algos.cpg_ac.updates import ActorUpdate
 from cpgrl.algos.critics import Critic, CriticConfig, make_critic
 from cpgrl.cpg.feedback import ActorConfig, FeedbackActor
 from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
-from cpgrl.evaluate import EvalConfig, evaluate_walk
 from cpgrl.gait import WalkCriterion
+from cpgrl.protocol import Ledger, ProtocolConfig, ResultTracker, actor_copy, controller_walk_test
 
 log = logging.getLogger(__name__)
 
 # the per-episode metrics of the loop and the walk test (the critic and the update add theirs)
 EPISODE_METRICS = ("episode", "return", "distance_m", "episode_length_s", "fell", "blew_up")
 EVAL_METRICS = ("eval_walks", "eval_distance_m", "eval_speed_mps", "eval_time_s",
-                "eval_push_forward_ns", "eval_push_backward_ns", "result_episode")  # fmt: skip
+                "select_fraction", "result_episode", "train_sim_s", "eval_sim_s")  # fmt: skip
 
 
 def metric_names(algo: AlgoConfig, critic: Critic) -> list[str]:
@@ -68,6 +70,7 @@ class TrainState:
     first_walk_actor: dict | None = None
     held: int = 0  # walk tests in a row that did not beat a walking result
     settled: dict | None = None  # {"episode", "result_episode"}: where the result settled
+    ledger: Ledger | None = None  # the budget spent, and the results at its marks
 
     def state_dict(self) -> dict:
         return {
@@ -92,12 +95,13 @@ class TrainState:
             "first_walk_actor": self.first_walk_actor,
             "held": self.held,
             "settled": self.settled,
+            "ledger": self.ledger.state_dict(),
         }
 
     def load_state_dict(self, sd: dict) -> None:
-        if "update" not in sd:
-            raise ValueError("this checkpoint predates the learner's parts (issue 31: no "
-                             "'update' entry); resume it with the cpgrl it was written by")  # fmt: skip
+        if "update" not in sd or "ledger" not in sd:
+            raise ValueError("this checkpoint predates the benchmark protocol (issue 33: no "
+                             "'ledger' entry); resume it with the cpgrl it was written by")  # fmt: skip
         self.actor.load_state_dict(sd["actor"])
         self.critic.load_state_dict(sd["critic"])
         self.update.load_state_dict(sd["update"])
@@ -117,11 +121,14 @@ class TrainState:
         self.first_walk_actor = sd["first_walk_actor"]
         self.held = sd["held"]
         self.settled = sd["settled"]
+        self.ledger.load_state_dict(sd["ledger"])
 
 
 def build(env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, actor_cfg: ActorConfig,
-          critic_cfg: CriticConfig, algo: AlgoConfig, seed: int) -> TrainState:  # fmt: skip
-    """Construct a fresh run: env, actor, critic, exploration, update (all seeded)."""
+          critic_cfg: CriticConfig, algo: AlgoConfig, seed: int,
+          protocol: ProtocolConfig | None = None) -> TrainState:  # fmt: skip
+    """Construct a fresh run: env, actor, critic, exploration, update (all seeded), and
+    the budget ledger of ``protocol``'s marks."""
     algo.update_class.check_actor(algo.update, algo, actor_cfg)
     if 0 < algo.episode_s_after_walk < env_cfg.episode_s:
         raise ValueError(f"algo.episode_s_after_walk={algo.episode_s_after_walk} lengthens the "
@@ -134,14 +141,15 @@ def build(env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, actor_cfg: ActorConfig,
     critic = make_critic(critic_cfg)
     noise = make_exploration(algo.exploration, seed)
     update = algo.update_class(algo.update, actor, critic, noise, algo)
-    return TrainState(actor, critic, update, noise, env)
+    ledger = Ledger((protocol or ProtocolConfig()).budgets_s())
+    return TrainState(actor, critic, update, noise, env, ledger=ledger)
 
 
 def train(
     state: TrainState,
     algo: AlgoConfig,
     criterion: WalkCriterion | None = None,
-    protocol: EvalConfig | None = None,
+    protocol: ProtocolConfig | None = None,
     logger=None,
     progress: Callable[[dict], None] | None = None,
     checkpoint: Callable[[TrainState], None] | None = None,
@@ -152,8 +160,9 @@ def train(
         state: from :func:`build` (or resumed with ``state.load_state_dict``).
         algo: :class:`AlgoConfig` (the walk tests run on the state's env: its config and
             its basic CPG, given once when the env was built).
-        criterion: the walk criterion; protocol: the evaluation protocol (pushes) that
-            ranks the walking controllers for the result.
+        criterion: the walk test; protocol: the benchmark protocol (its selection set
+            ranks the walking controllers for the result; its budget marks are the
+            ledger's, given at :func:`build`).
         logger: a TorchRL logger (``log_scalar(name, value, step)``), optional.
         progress: called with each episode's metrics.
         checkpoint: called with the state every ``algo.checkpoint_every`` episodes and at
@@ -161,14 +170,17 @@ def train(
 
     Returns:
         ``{"walked", "episodes_to_walk", "episodes", "final_gains", "first_walk_gains",
-        "result", "settled", "stopped_early", "history"}``: the learning is not
+        "result", "settled", "stopped_early", "budget", "anytime", "history"}``: the
+        learning is not
         monotone (a run that walked may stop walking later), so the first passing
         controller and the run's result (the best by the evaluation, see
         :class:`~cpgrl.algos.cpg_ac.result.ResultTracker`) are kept beside the final
         one. ``result`` is ``{"episode", "gains", "w_act", "evaluation", "score"}``
         (None if no walk test ran).
     """
-    tracker = ResultTracker(algo, criterion or WalkCriterion(), protocol or EvalConfig())
+    tracker = ResultTracker(protocol or ProtocolConfig(), criterion or WalkCriterion(),
+                            state.env.config, state.env.cpg_config, algo.result_every,
+                            algo.settle_after, algo.rollout_batch)  # fmt: skip
     policy = exploration_policy(state.actor, state.noise)
     # a resumed run that had already stopped (its first walk, or settled) learns no more
     while state.episode < algo.episodes and not _should_stop(state, algo):
@@ -197,6 +209,7 @@ def train(
             checkpoint(state)
         if _should_stop(state, algo):
             break
+    state.ledger.finish(lambda: tracker.current(state))
     if checkpoint is not None:
         checkpoint(state)
     return _outcome(state, algo)
@@ -238,6 +251,8 @@ def _learn(state: TrainState, algo: AlgoConfig, tracker: ResultTracker, policy, 
             actor.clip_()
     else:  # the actor waits: the critic's view of the episode is not computed (NaN), as before
         lstats = {k: float("nan") for k in ("q_mean", "dq_du_norm") if k in update.metrics}
+    current = lambda: tracker.current(state)  # noqa: E731
+    state.ledger.spend("train", float(td["next", "time"][-1]), current, episodes=1)
     n = algo.rollout_batch  # a batch's rollouts all drew with its first sigma: decay after
     if (ep + 1) % n == 0:  # the batch (by decay^n: the same schedule), so the score divides by it
         ex = algo.exploration
@@ -259,14 +274,17 @@ def _learn(state: TrainState, algo: AlgoConfig, tracker: ResultTracker, policy, 
     due = (ep + 1) % algo.eval_every < n
     gap_ok = ep - state.last_eval >= algo.eval_min_gap
     if (ep + 1) % n == 0 and (due or (batch_survived and gap_ok)):
-        ev = evaluate_walk(state.env.config, state.env.cpg_config, actor, tracker.criterion)
+        ev, _ = controller_walk_test(state.env.config, state.env.cpg_config, actor,
+                                     tracker.criterion, tracker.protocol)  # fmt: skip
+        state.ledger.spend("eval", ev["sim_s"], current)
         state.last_eval = ep
         m.update(eval_walks=ev["walks"], eval_distance_m=ev["distance_m"],
                  eval_speed_mps=ev["mean_speed_mps"], eval_time_s=ev["time_survived_s"])  # fmt: skip
         first = ev["walks"] and state.first_walk is None
         if first:
             _first_walk(state, algo, ep)
-        tracker.track(state, ev, first, ep, m)
+        tracker.track(state, actor, ev, first, ep, m, state.ledger)
+    m.update(train_sim_s=state.ledger.train_s, eval_sim_s=state.ledger.eval_s)
     return m
 
 
@@ -316,6 +334,8 @@ def _set_episode_length(state: TrainState, algo: AlgoConfig) -> None:
 
 
 def _should_stop(state: TrainState, algo: AlgoConfig) -> bool:
+    if state.ledger.exhausted:  # the budget's last mark is spent
+        return True
     if algo.stop_on_walk and state.first_walk is not None:
         return True
     return algo.stop_when_settled and state.settled is not None
@@ -344,5 +364,7 @@ def _outcome(state: TrainState, algo: AlgoConfig) -> dict:
         "result": result,
         "settled": state.settled,
         "stopped_early": _should_stop(state, algo) and state.episode < algo.episodes,
+        "budget": state.ledger.summary(),
+        "anytime": state.ledger.anytime,
         "history": state.history,
     }

@@ -1,0 +1,14 @@
+# @package _global_
+# The robust-walk benchmark's runs of the learner (docs/protocol.md): the native backend, the
+# whole budget (the protocol's last mark ends the run; algo.episodes only caps it), the result
+# recorded at every budget mark; one seed per command, resumable (resume=auto):
+#   for s in $(seq 0 19); do python experiments/train.py experiment=benchmark seed=$s \
+#     resume=auto hydra.run.dir=multirun/benchmark/cpg_actor_critic/seed$s; done
+# then experiments/benchmark.py over the folder.
+env:
+  backend: native
+algo:
+  episodes: 100000
+  stop_when_settled: false
+video:
+  enabled: false
