@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from cpgrl.algos.cpg_ac import EXPLORATIONS, UPDATES, AlgoConfig
 from cpgrl.algos.cpg_ac.config import from_legacy, is_legacy
@@ -320,11 +320,18 @@ def typed(cfg: DictConfig, schema: type) -> DictConfig:
     """A plain config (a saved ``config.yaml``) merged into its typed ``schema``: types are
     checked and unknown keys refused, as when Hydra composes it. A train.py folder written
     before the learner had parts reads in today's layout (``cpg_ac.config.from_legacy``),
-    and one with a ``cpg.learnable`` (which no recipe ever learned) without it."""
+    one with a ``cpg.learnable`` (which no recipe ever learned) without it, and one with
+    the old ``algo.result_rank`` (before the benchmark protocol) without that."""
     algo = cfg.get("algo") if isinstance(cfg, DictConfig) else None
     if isinstance(algo, DictConfig) and is_legacy(algo):
         cfg = cfg.copy()
         cfg.algo = from_legacy(OmegaConf.to_container(algo, resolve=False))
+    if OmegaConf.select(cfg, "algo.result_rank", default=None) is not None:
+        # a folder written before the benchmark protocol (issue 33): the result was ranked
+        # by one push phase then; it replays, but does not resume (no budget ledger)
+        cfg = cfg.copy()
+        with open_dict(cfg):
+            del cfg.algo["result_rank"]
     if OmegaConf.select(cfg, "cpg.learnable", default=None):
         # a folder written before cpg.learnable was refused: the key did nothing (check_run)
         cfg = cfg.copy()

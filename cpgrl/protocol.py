@@ -266,9 +266,14 @@ def run_trials(make_env: MakeEnv, policy, protocol: ProtocolConfig, criterion: W
            "starts_passed": 0, "pushes_passed": 0,
            "largest_push_every_phase_forward_ns": 0.0,
            "largest_push_every_phase_backward_ns": 0.0, "per_trial": []}  # fmt: skip
-    if not walk["walks"] or ts.size == 0 or walk["push_reference_s"] is None:
+    if not walk["walks"] or ts.size == 0:
         out["sim_s"] = sim_s
         return out
+    if walk["push_reference_s"] is None or walk["stride_period_s"] is None:
+        raise ValueError(f"the walk test ({criterion.duration_s:g} s) gives no stride period or no "
+                         f"right-foot touchdown after protocol.push_after_s={protocol.push_after_s:g} "
+                         "s to time the pushes from: lengthen criterion.duration_s (or its "
+                         "window_s, min_touchdowns) or shorten protocol.push_after_s")  # fmt: skip
     plan = trial_plan(ts, walk, protocol)
     per_env = [[] if p["kind"] == "start" else
                [push(p["impulse_ns"], p["push_time_s"], protocol.push_duration_s)] for p in plan]

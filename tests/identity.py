@@ -7,9 +7,12 @@ recipe (Hydra composes each case; the run folder is the recipe's own).
 
 ``tests/test_identity.py`` runs them and compares each case's ``episodes.csv`` (every
 column the golden file has, cell for cell; ``wall_s`` aside) and ``summary.json`` (its
-gains and evaluations; wall time and folder aside) with the golden files, which were
-written by the code before the learner became a package of parts (issue 31): a
-refactor of the learner must reproduce them to the bit.
+gains and evaluations; wall time and folder aside) with the golden files: a refactor of
+the learner must reproduce them to the bit. The learner as parts (issue 31) reproduced
+the files of the code before it; the benchmark protocol (issue 33: the walk test, the
+selection set, the budget ledger) moved the numbers on purpose and rewrote them
+(``--golden``) in its own commit. ``tests/data/legacy/`` keeps the config.yaml files of
+the code before the parts (and one whole run folder): old run folders must still read.
 
 All cases run in one process (one interpreter start instead of one per case); each case
 seeds everything it uses (``build`` seeds torch, the env its numpy generator), so the
@@ -26,10 +29,16 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 GOLDEN = ROOT / "tests" / "data" / "identity"
 
-# short episodes, a cheap walk test and push protocol, walk tests every 2 episodes
+# short episodes, a cheap walk test (3 s, judged on its last 2 s, without the stance and
+# alternation tests such a window cannot judge), a selection set of 3 trials with pushes
+# from 0.5 s, budget marks of a few episodes' worth, walk tests every 2 episodes
 BASE = ["env.backend=native", "env.episode_s=1.5", "video.enabled=false", "logger=none",
-        "evaluation.long_s=1", "evaluation.push_impulses_ns=[20]", "criterion.duration_s=2",
-        "criterion.window_s=1", "criterion.min_touchdowns=1", "algo.eval_every=2", "algo.checkpoint_every=4"]  # fmt: skip
+        "evaluation.long_s=1", "evaluation.push_impulses_ns=[20]", "criterion.duration_s=3",
+        "criterion.window_s=2", "criterion.min_touchdowns=2", "criterion.min_stance=0",
+        "criterion.max_stance=1", "criterion.min_alternation=0", "protocol.push_after_s=0.5",
+        "protocol.push_impulses_ns=[20]", "protocol.selection.starts=1",
+        "protocol.selection.phases=1", "protocol.budgets_episodes=[2,6,1000]",
+        "protocol.budget_episode_s=1.5", "algo.eval_every=2", "algo.checkpoint_every=4"]  # fmt: skip
 
 CASES = {
     # every preset of conf/algo, as a user selects it
@@ -41,14 +50,13 @@ CASES = {
     "cpg_nac": ["algo=cpg_nac", "algo.episodes=8"],
     "nac_compatible": ["algo/update=compatible",
                        "algo.episodes_per_update=10", "algo.episodes=20"],  # fmt: skip
-    # a walking start: the walk test passes, the result tracker ranks by the pushes, the
+    # a walking start: the walk test passes, the result tracker ranks by the selection set, the
     # step, noise and episode length change after the first walk, the result settles
     "walking": ["actor=taga", "algo.episodes=12", "algo.step_after_walk=0.5",
                 "algo.exploration.after_walk=0.5", "algo.episode_s_after_walk=2.0",
                 "algo.settle_after=2", "algo.result_every=2", "algo.exploration.decay=0.9"],  # fmt: skip
-    "walking_weaker": ["actor=taga", "algo=advantage", "algo.episodes=8",
-                       "algo.result_rank=weaker", "algo.settle_after=2",
-                       "algo.stop_when_settled=false"],  # fmt: skip
+    "walking_advantage": ["actor=taga", "algo=advantage", "algo.episodes=8",
+                       "algo.settle_after=2", "algo.stop_when_settled=false"],  # fmt: skip
     # the flags the presets leave at their defaults
     "dq_du_options": ["algo.episodes=8", "algo.exploration.corr=0.5", "algo.update.optimizer=sgd",
                       "algo.update.lr=0.01", "algo.update.normalize=sum", "algo.update.at=policy",

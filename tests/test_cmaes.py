@@ -20,10 +20,27 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_from_taga_gains_the_first_generation_walks():
+    """Taga's gains with a small step: the first generation's mean walks; the search goes
+    on past it (to its episode cap), the mean's walk tests feeding the result tracker,
+    whose selection trials and walk tests are on the ledger beside the episodes."""
+    from cpgrl.protocol import ProtocolConfig, TrialSetConfig
+
     crit = WalkCriterion(duration_s=10.0, window_s=5.0, min_touchdowns=3)
+    small = ProtocolConfig(selection=TrialSetConfig(1, 1, 1), push_after_s=2.0,
+                           push_impulses_ns=[20.0])  # fmt: skip
     out = run_cmaes(VirtualEnvConfig(episode_s=1.0), CPGConfig(), ActorConfig(preset="taga"),
-                    CMAESConfig(episodes=30, sigma0=0.02, popsize=4), seed=0, criterion=crit)  # fmt: skip
-    assert out["walked"] and out["episodes_to_walk"] == 4
+                    CMAESConfig(episodes=30, sigma0=0.02, popsize=4), seed=0, criterion=crit,
+                    protocol=small)  # fmt: skip
+    assert out["walked"] and out["episodes_to_walk"] == 4 and out["episodes"] == 30
+    assert out["result"]["episode"] == 4 and out["result"]["selection"]["trials"] == 3
+    # 30 one-second episodes (34 intervals each), 7 walk tests of the mean (the last
+    # generation is cut short), each as long as it ran
+    b = out["budget"]
+    assert b["train_sim_s"] == pytest.approx(30 * 34 * 0.03, abs=1e-3) and b["episodes"] == 30
+    tests = [r["eval_time_s"] for r in out["history"] if "eval_time_s" in r]
+    assert len(tests) == 7 and max(tests) == pytest.approx(334 * 0.03)
+    walk_s = sum(tests)
+    assert b["eval_sim_s"] == pytest.approx(walk_s + out["result"]["selection"]["sim_s"], abs=1e-3)
     assert [r["episode"] for r in out["history"]] == list(range(out["episodes"]))
     assert (
         max(

@@ -14,7 +14,6 @@ from cpgrl.algos.cpg_ac import (
     FlexorNoise,
     build,
     exploration_policy,
-    result_score,
     train,
 )
 from cpgrl.algos.cpg_ac.updates import compatible_step, fisher, natural_step, score
@@ -24,6 +23,7 @@ from cpgrl.cpg.feedback import ActorConfig, FeedbackActor
 from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
 from cpgrl.ngnet import NGnetConfig
+from cpgrl.protocol import result_score
 
 REDUCED = ["hip_z", "hip_vel", "theta", "dtheta", "contact", "action_flexor"]
 REDUCED_DELTA = [*REDUCED[:-1], "action_delta_flexor"]
@@ -237,54 +237,63 @@ def test_a_critic_of_another_kind_slots_into_the_loss():
     torch.testing.assert_close(grad, want)
 
 
-def test_result_rank_orders_by_the_weaker_push_then_the_sum():
-    """Hand-ranked controllers: +100/-40 (sum 140, weaker 40), +60/-60 (120, 60),
-    +80/-60 (140, 60), and one that fell after 4 s. ``sum`` keeps +100/-40 over +60/-60
-    (140 > 120) and ties +100/-40 with +80/-60 on the pushes, the distance deciding;
-    ``weaker`` puts both +-60 controllers first; any walker beats the faller."""
-    a, b, c = (100.0, 40.0, 9.0), (60.0, 60.0, 8.0), (80.0, 60.0, 7.0)
-    fell = (False, 0.0, 0.0, 4.0)
-    for rank, order in (("sum", [a, c, b]), ("weaker", [c, b, a])):
-        keys = {x: tuple(result_score(True, *x, rank)) for x in (a, b, c)}
-        assert sorted(keys, key=keys.get, reverse=True) == order
-        assert min(keys.values()) > tuple(result_score(*fell, rank))
-    assert result_score(True, 100.0, 40.0, 9.0) == [1, 140.0, 9.0]
-    assert result_score(True, 100.0, 40.0, 9.0, "weaker") == [1, 40.0, 140.0, 9.0]
-    with pytest.raises(ValueError, match="algo.result_rank"):
-        AlgoConfig(result_rank="min")
+def test_result_score_orders_walkers_by_the_selection_set_then_the_distance():
+    """Hand-ranked: a walker passing 0.5 of the selection set beats one passing 0.25 even
+    if it walked less far; equal fractions go to the distance; any walker beats a run that
+    fell, whatever it survived."""
+    a, b, c = result_score(True, 0.5, 20.0), result_score(True, 0.25, 40.0), result_score(True, 0.5, 30.0)
+    fell = result_score(False, 0.0, 29.0)
+    assert sorted([a, b, c, fell], key=tuple, reverse=True) == [c, a, b, fell]
+    assert a == [1, 0.5, 20.0]
 
 
-@pytest.mark.parametrize("rank", ["sum", "weaker"])
-def test_the_result_is_tracked_and_the_run_ends_when_it_settles(rank):
-    """From Taga's gains the first walk test passes: that controller is ranked by the
-    pushes and becomes the result; three more passing tests that do not beat it settle
-    it, and the run stops there."""
-    from cpgrl.evaluate import EvalConfig
+def test_the_result_is_tracked_and_the_run_ends_when_it_settles():
+    """From Taga's gains the first walk test passes: that controller is put through the
+    selection set and becomes the result; three more passing tests that do not beat it
+    settle it, and the run stops there. Every simulated second is on the ledger: the
+    episodes, each walk test, the selection trials."""
     from cpgrl.gait import WalkCriterion
+    from cpgrl.protocol import ProtocolConfig, TrialSetConfig
 
     algo = AlgoConfig(episodes=200, eval_every=2, eval_min_gap=10**6, result_every=1000,
                       settle_after=3, exploration={"kind": "action", "sigma": 0.05},
-                      update={"kind": "dq_du", "lr": 1e-4}, result_rank=rank)  # fmt: skip
+                      update={"kind": "dq_du", "lr": 1e-4})  # fmt: skip
+    small = ProtocolConfig(selection=TrialSetConfig(1, 1, 1), push_after_s=1.0,
+                           push_impulses_ns=[20.0], budgets_episodes=[1, 4, 1000],
+                           budget_episode_s=0.5)  # fmt: skip
     state = build(VirtualEnvConfig(episode_s=0.5, backend="native"), CPGConfig(),
-                  ActorConfig(preset="taga"), CriticConfig(), algo, seed=0)  # fmt: skip
+                  ActorConfig(preset="taga"), CriticConfig(), algo, seed=0, protocol=small)  # fmt: skip
     crit = WalkCriterion(duration_s=4.0, window_s=2.0, min_touchdowns=1)
-    out = train(state, algo, crit, EvalConfig(push_impulses_ns=[20.0], long_s=4.0))
+    out = train(state, algo, crit, small)
     # the first episode reaches its time limit: a walk test right after it
     assert out["episodes_to_walk"] == 1
     res = out["result"]
     assert res["episode"] == 1 and res["score"][0] == 1
-    ev = res["evaluation"]
-    fwd, back = ev["largest_push_forward_ns"] or 0.0, ev["largest_push_backward_ns"] or 0.0
-    assert res["score"] == result_score(True, fwd, back, res["score"][-1], rank)
-    assert res["evaluation"]["walks"] and res["gains"] == state.first_walk_gains
+    sel = res["evaluation"]
+    assert sel["set"] == "selection" and sel["trials"] == 1 + 2
+    assert res["score"] == result_score(True, sel["fraction"], res["score"][-1])
+    assert res["gains"] == state.first_walk_gains
     # then a test every 2 episodes (after episodes 2, 4, 6) holds it
     assert out["settled"]["episode"] == 6 and out["settled"]["result_episode"] == 1
     assert out["stopped_early"] and out["episodes"] == 6
+    # the ledger: six 0.5 s episodes, four 4 s walk tests and the selection's trials, each
+    # a whole number of 30 ms intervals (17 and 134)
+    b = out["budget"]
+    assert b["train_sim_s"] == pytest.approx(6 * 17 * 0.03, abs=1e-4) and b["episodes"] == 6
+    assert b["eval_sim_s"] == pytest.approx(4 * 134 * 0.03 + sel["sim_s"], abs=1e-3)
+    # the first mark (0.5 s) is reached by the first episode and the second (2 s) by the
+    # walk test that found the first walk: each records the result before that spending,
+    # none yet; the run stopped before the last, which keeps the result at what it spent
+    marks = out["anytime"]
+    assert [m["budget_s"] for m in marks] == [0.5, 2.0, 500.0]
+    assert marks[0]["controller"] is None and marks[1]["controller"] is None
+    assert marks[1]["train_s"] == pytest.approx(0.51, abs=1e-6) and marks[1]["eval_s"] == 0.0
+    assert marks[2]["controller"]["gains"] == res["gains"] and marks[2]["episodes"] == 6
     # without the early stop the run goes on and still records where it settled
     algo2 = AlgoConfig(**{**algo.__dict__, "stop_when_settled": False, "episodes": 12})
     state2 = build(VirtualEnvConfig(episode_s=0.5, backend="native"), CPGConfig(),
-                   ActorConfig(preset="taga"), CriticConfig(), algo2, seed=0)  # fmt: skip
-    out2 = train(state2, algo2, crit, EvalConfig(push_impulses_ns=[20.0], long_s=4.0))
+                   ActorConfig(preset="taga"), CriticConfig(), algo2, seed=0, protocol=small)  # fmt: skip
+    out2 = train(state2, algo2, crit, small)
     assert out2["episodes"] == 12 and not out2["stopped_early"]
     assert out2["settled"]["episode"] == 6
 

@@ -8,7 +8,7 @@ import pytest
 from cpgrl.gait import WalkCriterion, gait_metrics, touchdown_indices, walks
 
 
-def synthetic(period=1.1, duty=0.6, speed=1.2, seconds=20.0, dt=0.01):
+def synthetic(period=1.1, duty=0.6, speed=1.2, seconds=30.0, dt=0.01):
     """Both feet in stance for ``duty`` of each ``period``, the left half a period after
     the right; the hip moves at ``speed``."""
     t = np.arange(0, seconds + dt / 2, dt)

@@ -1,11 +1,12 @@
 """The identity test (issue 31): the learner's cases of ``tests/identity.py`` (every
 preset of ``conf/algo`` and the flags they leave at their defaults, a fixed seed, a small
 budget, the real train.py recipe) reproduce, cell for cell, the episodes.csv and
-summary.json the learner wrote before it was rebuilt from parts. The oracle is the
-golden folder ``tests/data/identity/`` (written by ``python tests/identity.py OUT
---golden`` on that earlier code); wall times and the run folder are the only cells left
-out. A change that is meant to move a number rewrites the golden files in its own commit
-and says why."""
+summary.json of the golden folder ``tests/data/identity/`` (written by ``python
+tests/identity.py OUT --golden``: the learner as parts reproduced the code before it;
+the benchmark protocol of issue 33 moved the numbers on purpose and rewrote them in its
+own commit); wall times and the run folder are the only cells left out. A change that
+is meant to move a number rewrites the golden files in its own commit and says why.
+``tests/data/legacy/`` holds the config.yaml files the code before the parts wrote."""
 
 from __future__ import annotations
 
@@ -19,6 +20,8 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from identity import CASES, GOLDEN, ROOT  # noqa: E402
+
+LEGACY = ROOT / "tests" / "data" / "legacy"
 
 UNTIMED = ("wall_s", "run_dir")
 
@@ -78,10 +81,11 @@ def test_cases_cover_every_preset():
 
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_a_config_from_before_the_parts_reads_as_its_case(runs, case):
-    """The golden config.yaml of each case (the flat algo the old code wrote) types, through
-    the one reader of saved configs, to the same run config as the case's config.yaml
-    today: an old run folder replays (walk.py from_run=, load_controller) as the learner
-    it was."""
+    """The legacy config.yaml of each case (the flat algo the code before the parts wrote)
+    types, through the one reader of saved configs, to the same learner as the case's
+    config.yaml today (its ``algo``, ``actor``, ``critic``, ``cpg`` and ``env``; the walk
+    test and the protocol are the benchmark's since): an old run folder replays (walk.py
+    from_run=, load_controller) as the learner it was."""
     from omegaconf import OmegaConf
 
     from cpgrl.config import TrainRunConfig, to_dataclass, typed
@@ -89,9 +93,11 @@ def test_a_config_from_before_the_parts_reads_as_its_case(runs, case):
     def read(path):
         return to_dataclass(typed(OmegaConf.load(path), TrainRunConfig))
 
-    old = OmegaConf.load(GOLDEN / case / "config.yaml")
+    old = OmegaConf.load(LEGACY / case / "config.yaml")
     assert "actor_signal" in old.algo  # the flat layout
-    assert read(GOLDEN / case / "config.yaml") == read(runs / case / "config.yaml")
+    then, now = read(LEGACY / case / "config.yaml"), read(runs / case / "config.yaml")
+    for part in ("algo", "actor", "critic", "cpg", "env"):
+        assert getattr(then, part) == getattr(now, part), part
 
 
 def test_an_old_run_replays_but_does_not_resume(tmp_path):
@@ -102,7 +108,7 @@ def test_an_old_run_replays_but_does_not_resume(tmp_path):
     import cpgrl
 
     run = tmp_path / "old"
-    shutil.copytree(GOLDEN / "walking", run)
+    shutil.copytree(LEGACY / "walking", run)
     summary = json.loads((run / "summary.json").read_text())
     controller = cpgrl.load_controller(run)
     assert list(controller.actor.gains) == summary["result_gains"]

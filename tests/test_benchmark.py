@@ -1,0 +1,103 @@
+"""The benchmark's report and statistics (cpgrl.benchmark): intervals against their closed
+forms and degenerate samples, the report of a real run folder against the protocol run
+directly on the same controller."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+from cpgrl.benchmark import budget_to_robust, method_stats, report_run, versus, wilson
+from cpgrl.gait import WalkCriterion
+from cpgrl.protocol import ProtocolConfig, TrialSetConfig
+
+MARKS = [1250.0, 2500.0, 5000.0, 10000.0, 15000.0]
+
+
+def test_wilson_is_the_closed_form():
+    z = 1.959963984540054
+    for k, n in ((9, 10), (0, 20), (20, 20), (7, 13)):
+        p = k / n
+        mid, half = p + z * z / (2 * n), z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+        lo, hi = (mid - half) / (1 + z * z / n), (mid + half) / (1 + z * z / n)
+        assert wilson(k, n) == pytest.approx((lo, hi), abs=1e-9)
+
+
+def test_budget_to_robust_is_the_first_robust_mark():
+    rep = {"marks": [{"budget_s": b, "robust": r} for b, r in zip(MARKS, [False, True, False, True, True])]}
+    assert budget_to_robust(rep) == 2500.0  # the first, even though the next mark lost it
+    rep = {"marks": [{"budget_s": b, "robust": False} for b in MARKS]}
+    assert budget_to_robust(rep) == math.inf
+
+
+def test_a_sample_without_spread_has_intervals_without_width():
+    s = method_stats([2500.0] * 10, MARKS)
+    assert s["robust"] == 10 and s["success"] == 1.0
+    assert s["median_budget_s"] == 2500.0 and s["median_budget_ci"] == [2500.0, 2500.0]
+    assert [c["success"] for c in s["curve"]] == [0.0, 1.0, 1.0, 1.0, 1.0]
+    assert s["curve"][1]["ci"] == [1.0, 1.0]
+    assert s["success_ci"] == pytest.approx(list(wilson(10, 10)))
+
+
+def test_runs_that_never_succeed_read_beyond_the_budget():
+    s = method_stats([math.inf] * 6 + [1250.0] * 4, MARKS)
+    assert s["robust"] == 4 and s["median_budget_s"] is None  # the median lies past the last mark
+    assert s["median_budget_ci"][1] is None
+    assert s["curve"][0]["success"] == pytest.approx(0.4)
+
+
+def test_versus_on_separated_samples():
+    fast, slow = [1250.0] * 8, [5000.0] * 8
+    v = versus(fast, slow, MARKS)
+    assert v["median_ratio"] == 0.25 and v["median_ratio_ci"] == pytest.approx([0.25, 0.25])
+    assert v["p_less_budget"] == 1.0 and v["p_less_budget_ci"] == [1.0, 1.0]
+    v = versus([math.inf] * 5, slow[:5], MARKS)
+    assert v["median_ratio"] is None and v["p_less_budget"] == 0.0
+    same = versus([2500.0, math.inf] * 4, [2500.0, math.inf] * 4, MARKS)
+    assert same["p_less_budget"] == 0.5  # ties count one half
+    with pytest.raises(ValueError, match="at least two runs"):
+        versus([1250.0], slow, MARKS)
+
+
+def test_report_of_a_run_is_the_protocol_on_its_recorded_results(tmp_path):
+    """A real train.py run from Taga's gains records its result at three marks; the
+    report set on each is what the protocol gives on those gains run directly; the report
+    is read back while nothing changed and run again when the protocol does."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from identity import BASE, run_train
+
+    run = tmp_path / "run"
+    run.mkdir()
+    run_train([*BASE, "actor=taga", "algo.episodes=4", "algo.stop_when_settled=false"], run)
+    summary = json.loads((run / "summary.json").read_text())
+    small = ProtocolConfig(report=TrialSetConfig(1, 1, 2), push_after_s=2.0, push_impulses_ns=[40.0],
+                           budgets_episodes=[2, 6, 1000], budget_episode_s=1.5)  # fmt: skip
+    crit = WalkCriterion(duration_s=8.0, window_s=4.0, min_touchdowns=2)
+    rep = report_run(run, small, crit)
+    assert [m["budget_s"] for m in rep["marks"]] == [3.0, 9.0, 1500.0]
+    last = rep["marks"][-1]
+    assert last["controller_episode"] == summary["anytime"][-1]["controller"]["episode"]
+    from cpgrl.cpg.feedback import ActorConfig, FeedbackActor
+    from cpgrl.cpg.network import CPGConfig
+    from cpgrl.envs.virtual import VirtualEnvConfig
+    from cpgrl.protocol import controller_trials
+
+    direct = controller_trials(VirtualEnvConfig(backend="native", episode_s=1.5), CPGConfig(),
+                               FeedbackActor(ActorConfig(gains=summary["anytime"][-1]["controller"]["gains"])),
+                               small, crit, "report")  # fmt: skip
+    assert last["fraction"] == direct["fraction"] and last["walks"] == direct["walks"]
+    assert last["report"]["trials"] == 1 + 2 and last["robust"] == direct["robust"]
+    stamp = (run / "report.json").stat().st_mtime_ns
+    assert report_run(run, small, crit) == rep and (run / "report.json").stat().st_mtime_ns == stamp
+    other = report_run(run, ProtocolConfig(**{**small.__dict__, "robust_fraction": 0.1}), crit)
+    assert other["key"]["protocol"]["robust_fraction"] == 0.1
+    del summary["anytime"]
+    (run / "summary.json").write_text(json.dumps(summary))
+    from cpgrl.runs import RunFolderError
+
+    with pytest.raises(RunFolderError, match="no budget marks"):
+        report_run(run, small, crit)
