@@ -139,9 +139,8 @@ def test_the_group_options_are_the_registered_kinds():
 
 # docs/architecture.md's "may import" column, as module prefixes each room must not import
 FORBIDDEN = {
-    "exploration.py": ("cpgrl.algos.cpg_ac.loop", "cpgrl.algos.cpg_ac.updates", "cpgrl.algos.cpg_ac.result"),
-    "result.py": ("cpgrl.algos.cpg_ac.loop", "cpgrl.algos.cpg_ac.updates", "cpgrl.algos.cpg_ac.exploration"),
-    "updates": ("cpgrl.algos.cpg_ac.loop", "cpgrl.algos.cpg_ac.result", "cpgrl.algos.cpg_ac.exploration",
+    "exploration.py": ("cpgrl.algos.cpg_ac.loop", "cpgrl.algos.cpg_ac.updates", "cpgrl.protocol"),
+    "updates": ("cpgrl.algos.cpg_ac.loop", "cpgrl.protocol", "cpgrl.algos.cpg_ac.exploration",
                 "cpgrl.algos.cpg_ac.config"),
     "parts.py": ("cpgrl.",),
 }  # fmt: skip
@@ -158,6 +157,9 @@ def _imports(path: Path) -> set[str]:
 
 
 def test_the_rooms_import_only_through_their_doors():
+    # the result tracker (cpgrl.protocol) is shared with the search baselines: it knows
+    # no learner
+    assert not any(m.startswith("cpgrl.algos") for m in _imports(PKG.parents[1] / "protocol.py"))
     for path in PKG.rglob("*.py"):
         mods = _imports(path)
         assert not any(m.startswith("cpgrl.recipes") for m in mods), path  # I/O is injected
@@ -261,7 +263,7 @@ def test_an_old_folder_is_labelled_and_replayed_as_it_ran(tmp_path):
     from cpgrl.recipes.compare import label
 
     run = tmp_path / "old"
-    shutil.copytree(TESTS / "data" / "identity" / "nac_compatible", run)
+    shutil.copytree(TESTS / "data" / "legacy" / "nac_compatible", run)
     summary = json.loads((run / "summary.json").read_text())
     assert label({k: v for k, v in summary.items() if k != "method"}, run) == "cpg_nac"
     cfg = OmegaConf.load(run / "config.yaml")
