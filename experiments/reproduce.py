@@ -150,6 +150,17 @@ STEPS: dict[str, tuple[str, list[str]]] = {
         "reproduce/learning/cpg_actor_critic/seed1 reproduce/learning/cpg_actor_critic/seed2 "
         "reproduce/learning/cpg_actor_critic/seed3 reproduce/learning/cpg_actor_critic/seed4",
     ]),
+    "benchmark": ("docs/protocol.md (the robust-walk benchmark: the learner and CMA-ES on seeds 0-19, "
+                  "the report set on their recorded results, Taga's row; the walk test's calibration)", [
+        "experiments/train.py -m experiment=benchmark seed=range(0,20) hydra.sweep.dir={out}/cpg_actor_critic "
+        "hydra.sweep.subdir=seed${{seed}}",
+        "experiments/train_cmaes.py -m experiment=benchmark_cmaes seed=range(0,20) hydra.sweep.dir={out}/cmaes "
+        "hydra.sweep.subdir=seed${{seed}}",
+        "experiments/benchmark.py --method cpg_actor_critic {out}/cpg_actor_critic --method cmaes {out}/cmaes "
+        "--out {out}/table",
+        "benchmarks/calibrate_walk_test.py --seeds 12",
+        "benchmarks/backend_agreement.py",
+    ]),
     "speed": ("docs/speed.md (throughput, both backends), docs/results.md (PPO throughput)", [
         "benchmarks/bench.py",
         "benchmarks/profile_episode.py --backend native",
