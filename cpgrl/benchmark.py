@@ -6,7 +6,8 @@ recorded at its budget marks, and the statistics of a table.
   its summary (read back while the protocol, the criterion and the run are unchanged).
 * :func:`budget_to_robust`: the first budget mark whose recorded result is a robust
   walker (``inf``: none).
-* :func:`method_stats`, :func:`versus`: success fractions with Wilson intervals
+* :func:`method_stats`, :func:`versus`: success fractions (runs that reached a robust
+  walker at some mark within the budget) with Wilson intervals
   (``scipy.stats.binomtest``), success against budget and the median budget with
   bootstrap intervals (``rliable``'s stratified bootstrap, which here has one task), the
   ratio of two medians (``scipy.stats.bootstrap``, two independent samples) and the
@@ -66,6 +67,7 @@ def report_run(run: str | Path, protocol: ProtocolConfig | None = None,
                                   "the benchmark protocol, or not a CPG-controller run)")  # fmt: skip
     method = summary.get("method", "?")
     saved = runs.run_config(run, getattr(cpgrl.config, runs.SCHEMAS[method]))
+    check_run_protocol(run, saved.protocol, protocol)
     env = saved.env if backend is None else dataclasses.replace(saved.env, backend=backend)
     key = {"protocol": dataclasses.asdict(protocol), "criterion": dataclasses.asdict(criterion),
            "backend": env.backend, "anytime": summary["anytime"]}  # fmt: skip
@@ -102,6 +104,22 @@ def report_run(run: str | Path, protocol: ProtocolConfig | None = None,
     tmp.write_text(json.dumps(out, indent=1))
     tmp.replace(path)
     return out
+
+
+def check_run_protocol(run, used: ProtocolConfig, benchmark: ProtocolConfig) -> None:
+    """A run is reported only if it picked its result on the benchmark's selection set
+    (never on its report set) and recorded it at the benchmark's marks."""
+    from cpgrl.runs import RunFolderError
+
+    if used.selection.stream == benchmark.report.stream:
+        raise RunFolderError(f"{run}: its selection set was drawn from the report set's stream "
+                             f"({used.selection.stream}): it saw the report set, it cannot be reported")  # fmt: skip
+    if dataclasses.asdict(used.selection) != dataclasses.asdict(benchmark.selection):
+        raise RunFolderError(f"{run}: its selection set {dataclasses.asdict(used.selection)} is not "
+                             f"the benchmark's {dataclasses.asdict(benchmark.selection)}")  # fmt: skip
+    if used.budgets_s() != benchmark.budgets_s():
+        raise RunFolderError(f"{run}: its budget marks {used.budgets_s()} are not the benchmark's "
+                             f"{benchmark.budgets_s()}")  # fmt: skip
 
 
 def budget_to_robust(report: dict) -> float:
@@ -150,6 +168,7 @@ def method_stats(budgets: list[float], marks_s: list[float], seed: int = 0) -> d
         curve.append({"budget_s": mark, "success": float(pt["m"][0]),
                       "ci": [float(ci["m"][0, 0]), float(ci["m"][1, 0])]})  # fmt: skip
     return {"runs": n, "robust": k, "success": k / n if n else 0.0, "success_ci": list(wilson(k, n)),
+            "robust_at_last_mark": None,  # filled by the caller, who has the reports
             "median_budget_s": _shown(float(med["m"][0]), last),
             "median_budget_ci": [_shown(float(med_ci["m"][0, 0]), last),
                                  _shown(float(med_ci["m"][1, 0]), last)],
@@ -172,14 +191,20 @@ def versus(a: list[float], b: list[float], marks_s: list[float], seed: int = 0) 
     if min(len(xa), len(xb)) < 2:
         raise ValueError("comparing two methods needs at least two runs of each, got "
                          f"{len(xa)} and {len(xb)}")  # fmt: skip
-    res = bootstrap((xa, xb), lambda u, v, axis=-1: np.median(u, axis=axis) / np.median(v, axis=axis),
-                    n_resamples=REPS, method="percentile", random_state=seed, vectorized=True)  # fmt: skip
+    def ratio_of_medians(u, v, axis=-1):
+        mu, mv = np.median(u, axis=axis), np.median(v, axis=axis)
+        return np.where((mu > last) | (mv > last), np.nan, mu / mv)  # beyond: no ratio
+
+    res = bootstrap((xa, xb), ratio_of_medians, n_resamples=REPS, method="percentile",
+                    random_state=seed, vectorized=True)  # fmt: skip
+    ratio_ci = [float(res.confidence_interval.low), float(res.confidence_interval.high)]
     np.random.seed(seed)
     pt, ci = rly.get_interval_estimates({"ab": (-xa[:, None], -xb[:, None])},
                                         metrics.probability_of_improvement, reps=REPS)  # fmt: skip
     beyond = max(np.median(xa), np.median(xb)) > last
     return {"median_ratio": None if beyond else ratio,
-            "median_ratio_ci": None if beyond else [float(res.confidence_interval.low),
-                                                    float(res.confidence_interval.high)],
+            # None where some resampled median lies beyond the budget (the ratio's interval
+            # would then depend on how a run that never succeeds is counted)
+            "median_ratio_ci": None if beyond or not all(map(math.isfinite, ratio_ci)) else ratio_ci,
             "p_less_budget": float(np.ravel(pt["ab"])[0]),
             "p_less_budget_ci": [float(v) for v in np.ravel(ci["ab"])]}  # fmt: skip

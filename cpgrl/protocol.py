@@ -199,6 +199,10 @@ class Ledger:
         return dataclasses.asdict(self)
 
     def load_state_dict(self, sd: dict) -> None:
+        if list(sd["marks_s"]) != list(self.marks_s):
+            raise ValueError(f"the checkpoint's budget marks {sd['marks_s']} differ from the "
+                             f"protocol's {self.marks_s} (protocol.budgets_episodes, "
+                             "budget_episode_s): a run keeps the marks it started with")  # fmt: skip
         for k, v in sd.items():
             setattr(self, k, v)
 
@@ -351,8 +355,10 @@ def result_score(walks: bool, fraction: float, tie: float) -> list:
 class ResultTracker:
     """How a method picks its result: every walk test it runs is offered; a walking
     controller is put through the *selection set* at its first pass, whenever no walking
-    result is held yet, and then at most once per ``every`` episodes (the selection
-    costs budget: it is spent on the ledger); ranked by :func:`result_score`, ties keep
+    result is held yet, and then at walk tests that fall within ``batch`` episodes after
+    a multiple of ``every`` (the selection costs budget: it is spent on the ledger; a
+    method whose walk tests never fall there, such as CMA-ES with a population that
+    does not divide ``every``, is selected less often); ranked by :func:`result_score`, ties keep
     the earlier. A walking result not beaten for ``settle_after`` walk tests in a row is
     settled. The tracker's state lives in the method's own state (``state.result``,
     ``state.held``, ``state.settled``), which its checkpoint saves."""
@@ -379,6 +385,8 @@ class ResultTracker:
         (``first``: the method's first pass): rank it, keep it if it beats the result,
         count how long a walking result has held. Writes ``select_fraction`` and
         ``result_episode`` into the episode's metrics ``m``."""
+        if ledger.exhausted:  # past the budget's last mark: nothing more is spent or picked
+            return
         res = state.result
         walking_result = res is not None and res["score"][0] == 1
         if ev["walks"]:

@@ -74,8 +74,10 @@ def test_report_of_a_run_is_the_protocol_on_its_recorded_results(tmp_path):
     run.mkdir()
     run_train([*BASE, "actor=taga", "algo.episodes=4", "algo.stop_when_settled=false"], run)
     summary = json.loads((run / "summary.json").read_text())
-    small = ProtocolConfig(report=TrialSetConfig(1, 1, 2), push_after_s=2.0, push_impulses_ns=[40.0],
-                           budgets_episodes=[2, 6, 1000], budget_episode_s=1.5)  # fmt: skip
+    # the run's own selection set and marks (tests/identity.py's BASE), a report set of 3
+    small = ProtocolConfig(selection=TrialSetConfig(1, 1, 1), report=TrialSetConfig(1, 1, 2),
+                           push_after_s=2.0, push_impulses_ns=[40.0], budgets_episodes=[2, 6, 1000],
+                           budget_episode_s=1.5)  # fmt: skip
     crit = WalkCriterion(duration_s=8.0, window_s=4.0, min_touchdowns=2)
     rep = report_run(run, small, crit)
     assert [m["budget_s"] for m in rep["marks"]] == [3.0, 9.0, 1500.0]
@@ -95,9 +97,17 @@ def test_report_of_a_run_is_the_protocol_on_its_recorded_results(tmp_path):
     assert report_run(run, small, crit) == rep and (run / "report.json").stat().st_mtime_ns == stamp
     other = report_run(run, ProtocolConfig(**{**small.__dict__, "robust_fraction": 0.1}), crit)
     assert other["key"]["protocol"]["robust_fraction"] == 0.1
-    del summary["anytime"]
-    (run / "summary.json").write_text(json.dumps(summary))
     from cpgrl.runs import RunFolderError
 
+    # a run that picked its result on another selection set, or on the report set's
+    # stream, or recorded it at other marks, is not reported
+    for bad, why in ((dict(selection=TrialSetConfig(4, 4, 1)), "is not the benchmark's"),
+                     (dict(report=TrialSetConfig(1, 1, 1), selection=TrialSetConfig(1, 1, 3)),
+                      "drawn from the report set's stream"),
+                     (dict(budgets_episodes=[2, 6, 999]), "budget marks")):  # fmt: skip
+        with pytest.raises(RunFolderError, match=why):
+            report_run(run, ProtocolConfig(**{**small.__dict__, **bad}), crit)
+    del summary["anytime"]
+    (run / "summary.json").write_text(json.dumps(summary))
     with pytest.raises(RunFolderError, match="no budget marks"):
         report_run(run, small, crit)

@@ -74,8 +74,10 @@ def test_a_one_legged_hop_fails():
 
 
 def test_a_foot_chattering_in_place_makes_no_touchdown():
-    """Both feet toggling contact every sample: 5 raw touchdowns a foot per 0.3 s, none
-    once debounced, and the stances of one sample are dropped."""
+    """Both feet toggling contact every sample: a raw touchdown every other sample; once
+    debounced the one-sample lift-offs are filled (one long stance: no touchdown, the
+    stance fraction of a stand). Touching one sample in four: the gaps are too long to
+    fill and the one-sample stances are dropped (no stance at all)."""
     g = gait(speed=0.5)
     g["c"][:] = (np.arange(len(g["t"])) % 2)[:, None]
     raw = gait_metrics(g["t"], g["x"], g["z"], g["theta"], g["c"], False, 10.0,
@@ -83,13 +85,22 @@ def test_a_foot_chattering_in_place_makes_no_touchdown():
     assert raw["touchdowns_r"] >= 160  # every other sample of 10 s
     m, (ok, why) = judge(g)
     assert not ok and m["touchdowns_r"] == 0 and m["touchdowns_l"] == 0
+    assert m["stance_r"] > 0.99  # (the window's first sample may be a lift-off)
+    g["c"][:] = (np.arange(len(g["t"])) % 4 == 0)[:, None]
+    m, (ok, why) = judge(g)
+    assert not ok and m["touchdowns_r"] == 0 and m["stance_r"] == 0.0
 
 
-def test_a_walk_that_falls_at_25_s_fails():
+def test_a_walk_that_falls_or_stops_at_25_s_fails():
+    """A fall at 25 s fails (the old 20 s test passed it); so does a run that ends at
+    25 s without a fall, a walk in every other respect."""
     g = gait(seconds=25.0, fall_at=25.0)
     m, (ok, why) = judge(g)
     assert g["t"][-1] == pytest.approx(25.0, abs=DT)
-    assert not ok and why == [f"fell at {g['t'][-1]:.2f} s"]  # 20 s walked: not enough
+    assert not ok and why == [f"fell at {g['t'][-1]:.2f} s"]
+    g = gait(seconds=25.0)
+    m, (ok, why) = judge(g)
+    assert not ok and why == [f"ran {g['t'][-1]:.2f} s of 30.0 s"]
 
 
 def test_a_foot_that_bounces_at_touchdown_is_one_stance():
@@ -134,6 +145,13 @@ def test_the_two_sets_are_disjoint_reproducible_and_sized():
     again = trial_set(ProtocolConfig(), "report")
     np.testing.assert_array_equal(rep.starts, again.starts)
     np.testing.assert_array_equal(rep.phases, again.phases)
+    # the same draws on every machine (numpy's PCG64 from a SeedSequence is specified):
+    # the values the tables were made with
+    np.testing.assert_allclose(rep.starts[0], [-0.044774467359, 0.025801225093, 0.032319681495,
+                                               -0.032906519764, -0.06961033601, -0.424954606014,
+                                               -0.448218833273, -0.05531221319], atol=1e-11)  # fmt: skip
+    np.testing.assert_allclose(rep.phases[:2], [0.060399919137, 0.185399919137], atol=1e-11)
+    np.testing.assert_allclose(sel.phases[0], 0.116343635695, atol=1e-11)
     assert sel.size == 4 + 4 * 6 and rep.size == 8 + 8 * 6
     assert not set(np.round(sel.phases, 12)) & set(np.round(rep.phases, 12))
     assert not {tuple(s) for s in np.round(sel.starts, 12)} & {tuple(s) for s in np.round(rep.starts, 12)}
@@ -174,8 +192,9 @@ def test_start_states_batched_equal_one_at_a_time():
 
 
 def test_a_trial_in_the_batch_equals_the_trial_alone():
-    """One push trial of the report set passes or fails in the batch exactly as the same
-    perturbation run alone (batched equals looped), and its push falls at its phase."""
+    """Trials of the report set (a perturbed start and pushes at two phases) pass or fail
+    in the batch exactly as each perturbation run alone, falling at the same time
+    (batched equals looped); each push falls at its phase of the stride."""
     small = ProtocolConfig(selection=TrialSetConfig(1, 1, 1), report=TrialSetConfig(1, 2, 2))
     actor = FeedbackActor(ActorConfig(preset="taga"))
     res = controller_trials(NATIVE, CPGConfig(), actor, small, WalkCriterion(), "report")
@@ -185,11 +204,20 @@ def test_a_trial_in_the_batch_equals_the_trial_alone():
     policy = make_actor_module(actor)
     from cpgrl.envs.perturbations import push
 
-    for trial in (res["per_trial"][1], res["per_trial"][-1]):  # a push at each phase
+    for trial in (res["per_trial"][1], res["per_trial"][6], res["per_trial"][-1]):  # two phases
         t = walk["push_reference_s"] + trial["phase"] * walk["stride_period_s"]
         assert trial["push_time_s"] == pytest.approx(t)
         (traj,) = rollout_policy(make_env([[push(trial["impulse_ns"], t, 0.1)]], 30.0), policy, 30.0)
-        assert trajectory_metrics(traj, WalkCriterion())["walks"] == trial["passed"]
+        alone = trajectory_metrics(traj, WalkCriterion())
+        assert alone["walks"] == trial["passed"]
+        assert (alone["time_survived_s"] if alone["fell"] else None) == trial["fell_at_s"]
+    start = res["per_trial"][0]
+    assert start["kind"] == "start"
+    s = trial_set(small, "report").starts[0]
+    (traj,) = rollout_policy(make_env([[]], 30.0, [body.perturbed_start(s[:4], s[4:])]), policy, 30.0)
+    alone = trajectory_metrics(traj, WalkCriterion())
+    assert alone["walks"] == start["passed"]
+    assert (alone["time_survived_s"] if alone["fell"] else None) == start["fell_at_s"]
     assert res["sim_s"] == pytest.approx(30.0 + sum(30.0 if r["fell_at_s"] is None else r["fell_at_s"]
                                                     for r in res["per_trial"]), abs=0.1)  # fmt: skip
 

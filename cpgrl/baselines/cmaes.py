@@ -177,6 +177,8 @@ def run_cmaes(
             actor.gains.copy_(
                 torch.as_tensor(np.clip(es.mean, -cfg.bound, cfg.bound), dtype=torch.float32)
             )
+        if ledger.exhausted:  # the budget's last mark is reached: nothing more is spent
+            break
         ev, _ = controller_walk_test(env_cfg, cpg_cfg, actor, criterion, protocol)
         ledger.spend("eval", ev["sim_s"], current)
         last = history[-1]

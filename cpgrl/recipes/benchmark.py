@@ -7,8 +7,8 @@ Each ``--method NAME FOLDER...`` names a method and its run folders (a folder of
 folders, such as a Hydra multirun, counts as all of them). For every run the report set
 runs on each result it recorded at a budget mark (``report.json`` in the run folder,
 reused while nothing changed; ``--backend`` re-runs them on another physics backend), and
-the table gives per method: the robust walkers among its runs with a 95 % Wilson
-interval, the median budget to a robust walk with a bootstrap 95 % interval, the ratio
+the table gives per method: the runs that reached a robust walker within the budget
+(at some mark) with a 95 % Wilson interval, the runs whose last mark's result is one, the median budget to a robust walk with a bootstrap 95 % interval, the ratio
 of medians to the baseline (``--baseline``; default: the method with the smallest median)
 and the probability that a run needs less budget than one of the baseline's, each with
 its interval; the simulated seconds spent (training, evaluation, total), and Taga's
@@ -65,10 +65,13 @@ def table(methods: dict[str, list[Path]], baseline: str | None = None, backend: 
         b = [budget_to_robust(r) for r in reports]
         budgets[name] = b
         spent = [r["budget"] for r in reports]
-        rows[name] = {**method_stats(b, marks),
+        stats = method_stats(b, marks)
+        stats.pop("robust_at_last_mark")
+        rows[name] = {**stats,
                       "seeds": sorted(r["seed"] for r in reports),
                       "backends": sorted({r["backend"] for r in reports}),
                       "final_fraction_median": statistics.median(r["marks"][-1]["fraction"] for r in reports),
+                      "robust_at_last_mark": sum(r["marks"][-1]["robust"] for r in reports),
                       **{f"{k}_median": statistics.median(s[k] for s in spent)
                          for k in ("train_sim_s", "eval_sim_s", "total_sim_s", "episodes")},
                       "budget_to_robust_s": [None if math.isinf(x) else x for x in b]}  # fmt: skip
@@ -88,22 +91,30 @@ def table(methods: dict[str, list[Path]], baseline: str | None = None, backend: 
 
 def markdown(res: dict) -> str:
     base = res["baseline"]
-    lines = ["| method | runs (seeds) | robust walkers [95 % CI] | median budget to a robust walk, s "
-             "[95 % CI] | median ratio to " + base + " [95 % CI] | P(less budget than " + base +
-             ") [95 % CI] | simulated s spent: train / eval / total (medians) |",
-             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = ["| method | runs (seeds) | a robust walker within the budget [95 % CI] | robust at the "
+             "last mark | median budget to a robust walk, s [95 % CI] | median ratio to " + base +
+             " [95 % CI] | P(less budget than " + base + ") [95 % CI] | simulated s spent: train / "
+             "eval / total (medians) |",
+             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for name, r in res["methods"].items():
         seeds = r["seeds"]
         v = r["versus_baseline"]
-        ratio = "-" if v is None else ("beyond the budget" if v["median_ratio"] is None else
-                                       f"{v['median_ratio']:.2f} [{v['median_ratio_ci'][0]:.2f}, "
-                                       f"{v['median_ratio_ci'][1]:.2f}]")  # fmt: skip
+        if v is None:
+            ratio = "-"
+        elif v["median_ratio"] is None:
+            ratio = "beyond the budget"
+        else:
+            ci = v["median_ratio_ci"]
+            ratio = f"{v['median_ratio']:.2f} " + (
+                "[not estimable: a resampled median lies beyond the budget]" if ci is None
+                else f"[{ci[0]:.2f}, {ci[1]:.2f}]")  # fmt: skip
         p = "-" if v is None else (f"{v['p_less_budget']:.2f} [{v['p_less_budget_ci'][0]:.2f}, "
                                    f"{v['p_less_budget_ci'][1]:.2f}]")  # fmt: skip
         lo, hi = r["median_budget_ci"]
         lines.append(
             f"| {name} | {r['runs']} ({seeds[0]}-{seeds[-1]}) | {r['robust']}/{r['runs']} "
-            f"[{r['success_ci'][0]:.2f}, {r['success_ci'][1]:.2f}] | {_s(r['median_budget_s'])} "
+            f"[{r['success_ci'][0]:.2f}, {r['success_ci'][1]:.2f}] | {r['robust_at_last_mark']}/{r['runs']} "
+            f"| {_s(r['median_budget_s'])} "
             f"[{_s(lo)}, {_s(hi)}] | {ratio} | {p} | {r['train_sim_s_median']:,.0f} / "
             f"{r['eval_sim_s_median']:,.0f} / {r['total_sim_s_median']:,.0f} |")  # fmt: skip
     t = res["taga"]

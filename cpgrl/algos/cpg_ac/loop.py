@@ -16,6 +16,7 @@ are injected (a TorchRL logger, a progress callback, a checkpoint callback).
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import logging
 import math
@@ -209,10 +210,11 @@ def train(
             checkpoint(state)
         if _should_stop(state, algo):
             break
-    state.ledger.finish(lambda: tracker.current(state))
     if checkpoint is not None:
-        checkpoint(state)
-    return _outcome(state, algo)
+        checkpoint(state)  # the ledger as spent: a resume with a larger budget goes on
+    ledger = copy.deepcopy(state.ledger)
+    ledger.finish(lambda: tracker.current(state))  # a run that stopped early keeps its result
+    return _outcome(state, algo, ledger)
 
 
 def _rollout(state: TrainState, algo: AlgoConfig, policy) -> list[TensorDictBase]:
@@ -273,7 +275,9 @@ def _learn(state: TrainState, algo: AlgoConfig, tracker: ResultTracker, policy, 
     # with a batch of rollouts the actor only changes between batches: test there
     due = (ep + 1) % algo.eval_every < n
     gap_ok = ep - state.last_eval >= algo.eval_min_gap
-    if (ep + 1) % n == 0 and (due or (batch_survived and gap_ok)):
+    # once the budget's last mark is reached nothing more is spent (the result stays the
+    # one recorded there)
+    if (ep + 1) % n == 0 and (due or (batch_survived and gap_ok)) and not state.ledger.exhausted:
         ev, _ = controller_walk_test(state.env.config, state.env.cpg_config, actor,
                                      tracker.criterion, tracker.protocol)  # fmt: skip
         state.ledger.spend("eval", ev["sim_s"], current)
@@ -341,7 +345,7 @@ def _should_stop(state: TrainState, algo: AlgoConfig) -> bool:
     return algo.stop_when_settled and state.settled is not None
 
 
-def _outcome(state: TrainState, algo: AlgoConfig) -> dict:
+def _outcome(state: TrainState, algo: AlgoConfig, ledger: Ledger) -> dict:
     learns_w = bool(state.actor.config.learn_w_act)
     result = None
     if state.result is not None:
@@ -364,7 +368,7 @@ def _outcome(state: TrainState, algo: AlgoConfig) -> dict:
         "result": result,
         "settled": state.settled,
         "stopped_early": _should_stop(state, algo) and state.episode < algo.episodes,
-        "budget": state.ledger.summary(),
-        "anytime": state.ledger.anytime,
+        "budget": ledger.summary(),
+        "anytime": ledger.anytime,
         "history": state.history,
     }
