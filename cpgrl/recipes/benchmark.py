@@ -64,7 +64,11 @@ def table(methods: dict[str, list[Path]], baseline: str | None = None, backend: 
             raise SystemExit(f"--method {name}: no run folders under {[str(f) for f in folders]}")
         b = [budget_to_robust(r) for r in reports]
         budgets[name] = b
-        spent = [r["budget"] for r in reports]
+        # what each run had spent when its last mark was recorded (a run that stopped
+        # sooner: all it spent), the same however the run ended
+        spent = [{"train_sim_s": r["marks"][-1]["train_s"], "eval_sim_s": r["marks"][-1]["eval_s"],
+                  "total_sim_s": r["marks"][-1]["train_s"] + r["marks"][-1]["eval_s"],
+                  "episodes": r["marks"][-1]["episodes"]} for r in reports]  # fmt: skip
         stats = method_stats(b, marks)
         stats.pop("robust_at_last_mark")
         rows[name] = {**stats,
@@ -93,7 +97,7 @@ def markdown(res: dict) -> str:
     base = res["baseline"]
     lines = ["| method | runs (seeds) | a robust walker within the budget [95 % CI] | robust at the "
              "last mark | median budget to a robust walk, s [95 % CI] | median ratio to " + base +
-             " [95 % CI] | P(less budget than " + base + ") [95 % CI] | simulated s spent: train / "
+             " [95 % CI] | P(less budget than " + base + ") [95 % CI] | simulated s spent at the last mark: train / "
              "eval / total (medians) |",
              "|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for name, r in res["methods"].items():
