@@ -26,11 +26,17 @@ def agreement(env, cpg, actor_cfg) -> dict:
         out[backend] = controller_trials(dataclasses.replace(env, backend=backend), cpg,
                                          FeedbackActor(actor_cfg), name="report")  # fmt: skip
         out[backend]["wall_s"] = round(time.perf_counter() - t0, 1)
-    a, b = out["native"]["per_trial"], out["bullet"]["per_trial"]
-    differ = [{k: x[k] for k in ("kind", "index", "phase", "impulse_ns")} | {"native": x["passed"]}
-              for x, y in zip(a, b) if x["passed"] != y["passed"]]  # fmt: skip
-    return {"native_passed": out["native"]["passed"], "bullet_passed": out["bullet"]["passed"],
-            "trials": out["native"]["trials"], "differ": differ,
+    # a controller that fails the unperturbed walk test on a backend runs no trial there:
+    # every trial counts as failed on it
+    n = out["native"]["trials"]
+    passed = {k: ([t["passed"] for t in out[k]["per_trial"]] or [False] * n) for k in out}
+    plan = out["native"]["per_trial"] or out["bullet"]["per_trial"]
+    differ = [{k: t[k] for k in ("kind", "index", "phase", "impulse_ns")} | {"native": x}
+              for t, x, y in zip(plan, passed["native"], passed["bullet"]) if x != y]  # fmt: skip
+    return {"native_walks": out["native"]["walks"], "bullet_walks": out["bullet"]["walks"],
+            "native_passed": out["native"]["passed"], "bullet_passed": out["bullet"]["passed"],
+            "trials": n, "agree": n - len(differ), "differ": differ,
+            "bullet_walk_failures": out["bullet"]["walk_failures"],
             "wall_s": {k: out[k]["wall_s"] for k in out}}  # fmt: skip
 
 

@@ -21,6 +21,7 @@ from cpgrl.envs.physics import PhysicsConfig
 from cpgrl.envs.reference import load_reference, max_deviation, replay_open_loop
 from cpgrl.envs.virtual import VirtualEnvConfig
 from cpgrl.evaluate import rollout_controller, trajectory_metrics
+from cpgrl.gait import WalkCriterion
 
 REF = Path(__file__).resolve().parents[1] / "tests" / "data" / "taga_reference_runR_3s.csv"
 Q = ["hip_x", "hip_z", "theta_thigh_r", "theta_thigh_l", "theta_shank_r", "theta_shank_l"]
@@ -42,8 +43,17 @@ def closed_loop(ref, dt, n_substeps, seconds, u0=5.5, window_s=None):
     )
     wall = time.perf_counter() - t0
     vals = {"hip_x": traj["hip_pos"][:, 0], **{n: traj["theta"][:, i] for i, n in enumerate(Q[2:])}}
-    metrics = trajectory_metrics(traj, window_s=window_s)
+    metrics = trajectory_metrics(traj, physics_criterion(seconds), window_s=window_s)
     return max_deviation(traj["time"], vals, ref, 1.0), metrics, seconds / wall
+
+
+def physics_criterion(seconds: float) -> WalkCriterion:
+    """The walk criterion docs/physics.md's tables were measured with (2026-12-15): a run
+    of ``seconds``, raw contact transitions as touchdowns, no alternation or stance rule.
+    The benchmark's walk test (docs/protocol.md) is stricter; these tables are about the
+    physics step, not about what counts as a walk."""
+    return WalkCriterion(duration_s=seconds, window_s=min(10.0, seconds), min_contact_s=0.0,
+                         min_gap_s=0.0, min_alternation=0.0, min_stance=0.0, max_stance=1.0)
 
 
 def num(x, spec: str) -> str:

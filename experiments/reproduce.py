@@ -152,10 +152,8 @@ STEPS: dict[str, tuple[str, list[str]]] = {
     ]),
     "benchmark": ("docs/protocol.md (the robust-walk benchmark: the learner and CMA-ES on seeds 0-19, "
                   "the report set on their recorded results, Taga's row; the walk test's calibration)", [
-        "experiments/train.py -m experiment=benchmark seed=range(0,20) hydra.sweep.dir={out}/cpg_actor_critic "
-        "hydra.sweep.subdir=seed${{seed}}",
-        "experiments/train_cmaes.py -m experiment=benchmark_cmaes seed=range(0,20) hydra.sweep.dir={out}/cmaes "
-        "hydra.sweep.subdir=seed${{seed}}",
+        "experiments/train.py -m experiment=benchmark hydra.sweep.dir={out}/cpg_actor_critic",
+        "experiments/train_cmaes.py -m experiment=benchmark_cmaes hydra.sweep.dir={out}/cmaes",
         "experiments/benchmark.py --method cpg_actor_critic {out}/cpg_actor_critic --method cmaes {out}/cmaes "
         "--out {out}/table",
         "benchmarks/calibrate_walk_test.py --seeds 12",

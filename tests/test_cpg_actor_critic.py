@@ -510,8 +510,8 @@ def test_the_step_shrinks_once_the_first_walk_test_passes():
     """algo.step_after_walk and algo.exploration.after_walk: from Taga's gains the walk test
     passes after episode 1; from then on the optimiser's lr is 0.01 x 0.25 and the noise's
     sigma 0.05 x 0.5, both in the saved state (a resumed run keeps them)."""
-    from cpgrl.evaluate import EvalConfig
     from cpgrl.gait import WalkCriterion
+    from cpgrl.protocol import ProtocolConfig, TrialSetConfig
 
     algo = AlgoConfig(episodes=3, eval_every=2, eval_min_gap=10**6, result_every=1000,
                       exploration={"sigma": 0.05, "after_walk": 0.5, "min": 0.0},
@@ -520,7 +520,8 @@ def test_the_step_shrinks_once_the_first_walk_test_passes():
     env = VirtualEnvConfig(episode_s=0.5, backend="native")
     state = build(env, CPGConfig(), ActorConfig(preset="taga"), CriticConfig(), algo, seed=0)
     crit = WalkCriterion(duration_s=4.0, window_s=2.0, min_touchdowns=1)
-    out = train(state, algo, crit, EvalConfig(push_impulses_ns=[20.0], long_s=4.0))
+    small = ProtocolConfig(selection=TrialSetConfig(1, 1, 1), push_after_s=1.0, push_impulses_ns=[20.0])
+    out = train(state, algo, crit, small)
     assert out["episodes_to_walk"] == 1
     assert state.update.optimizer.param_groups[0]["lr"] == pytest.approx(0.0025)
     assert state.noise.sigma == pytest.approx(0.025)  # algo.exploration.after_walk, once
@@ -536,8 +537,8 @@ def test_training_episodes_lengthen_once_the_first_walk_test_passes():
     (27 steps; Taga's gait does not fall), while the walk test keeps its own 4 s. A run
     stopped after two episodes and resumed from its state repeats the uninterrupted one
     (the length comes back from the state's first walk)."""
-    from cpgrl.evaluate import EvalConfig
     from cpgrl.gait import WalkCriterion
+    from cpgrl.protocol import ProtocolConfig, TrialSetConfig
 
     def run(episodes, saved=None):
         algo = AlgoConfig(episodes=episodes, eval_every=1, eval_min_gap=0, result_every=1000,
@@ -546,8 +547,11 @@ def test_training_episodes_lengthen_once_the_first_walk_test_passes():
         state = build(env, CPGConfig(), ActorConfig(preset="taga"), CriticConfig(), algo, seed=0)
         if saved is not None:
             state.load_state_dict(saved)
-        crit = WalkCriterion(duration_s=4.0, window_s=2.0, min_touchdowns=1)
-        out = train(state, algo, crit, EvalConfig(push_impulses_ns=[20.0], long_s=4.0))
+        # (a 2 s window of the gait's transient: no stance rule)
+        crit = WalkCriterion(duration_s=4.0, window_s=2.0, min_touchdowns=1, min_stance=0.0)
+        small = ProtocolConfig(selection=TrialSetConfig(1, 1, 1), push_after_s=1.0,
+                               push_impulses_ns=[20.0])  # fmt: skip
+        out = train(state, algo, crit, small)
         return state, out
 
     whole_state, whole = run(4)

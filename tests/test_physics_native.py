@@ -52,7 +52,7 @@ def test_open_loop_replay_deviates_no_more_than_pybullet(reference, dt):
         assert nat[name] <= 1.05 * bul[name] + 2e-5, (name, nat[name], bul[name])
 
 
-def _gait(backend, gains="taga", seconds=20.0):
+def _gait(backend, gains="taga", seconds=30.0):  # the walk test's length
     actor = FeedbackActor(ActorConfig(preset=gains))
     return rollout_controller(VirtualEnvConfig(backend=backend), CPGConfig(), actor, seconds)
 

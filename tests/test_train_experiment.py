@@ -328,7 +328,9 @@ def test_from_taga_gains_the_first_walk_test_passes(tmp_path):
     args = ["actor.preset=taga", "algo.episodes=2", "algo.eval_every=1", "env.episode_s=0.5",
             "critic=ngnet_reduced", "video.enabled=false", "evaluation.long_s=20",
             "evaluation.push_impulses_ns=[20]", "criterion.duration_s=3", "criterion.window_s=2",
-            "criterion.min_touchdowns=1", f"hydra.run.dir={tmp_path}"]  # fmt: skip
+            "criterion.min_touchdowns=1", "criterion.min_stance=0",  # (a 2 s window of the transient)
+            "protocol.push_after_s=1", "protocol.selection.starts=1", "protocol.selection.phases=1",
+            f"hydra.run.dir={tmp_path}"]  # fmt: skip
     proc = train(args)
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary = json.loads(proc.stdout.strip().splitlines()[-1])

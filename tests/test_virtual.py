@@ -226,7 +226,7 @@ def test_an_absurd_drive_is_a_blowup_not_a_nan():
 def test_reset_never_returns_an_invalid_state_silently(monkeypatch):
     env = VirtualBipedEnv()
     bad = (np.array([0.0, 1.09, np.nan, 0.0, 0.0, 0.0]), np.zeros(6))
-    monkeypatch.setattr(env, "_initial_state", lambda: bad)
+    monkeypatch.setattr(env, "_initial_state", lambda i: bad)
     with pytest.raises(RuntimeError, match="start state is invalid"):
         env.reset()
 

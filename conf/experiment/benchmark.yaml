@@ -12,3 +12,11 @@ algo:
   stop_when_settled: false
 video:
   enabled: false
+# as a multirun (one process, seeds in turn): python experiments/train.py -m experiment=benchmark
+hydra:
+  sweeper:
+    params:
+      seed: range(0,20)
+  sweep:
+    dir: multirun/benchmark/${hydra:runtime.choices.algo}
+    subdir: seed${seed}

@@ -10,3 +10,11 @@ cmaes:
   stop_when_settled: false
 video:
   enabled: false
+# as a multirun (one process, seeds in turn): python experiments/train_cmaes.py -m experiment=benchmark_cmaes
+hydra:
+  sweeper:
+    params:
+      seed: range(0,20)
+  sweep:
+    dir: multirun/benchmark/cmaes
+    subdir: seed${seed}
