@@ -2,7 +2,8 @@
 # mirrored pair (a + delta, a - delta) steps the gains by mean_t (G_t^+ - G_t^-) delta /
 # sigma^2, G_t the 40-step return the critic bootstraps; the pair's mean is even in delta, a
 # zero-mean baseline, which the critic's V(S_t) is not. Measured in docs/learning.md ("A
-# zero-mean baseline").
+# zero-mean baseline"). What it is: PGPE / ARS's symmetric-sampling gradient (the pair's
+# return difference times its perturbation) with the critic bootstrapping the returns.
 #   python experiments/train.py algo=advantage_pair
 defaults:
   - exploration: gains
