@@ -168,7 +168,6 @@ def method_stats(budgets: list[float], marks_s: list[float], seed: int = 0) -> d
         curve.append({"budget_s": mark, "success": float(pt["m"][0]),
                       "ci": [float(ci["m"][0, 0]), float(ci["m"][1, 0])]})  # fmt: skip
     return {"runs": n, "robust": k, "success": k / n if n else 0.0, "success_ci": list(wilson(k, n)),
-            "robust_at_last_mark": None,  # filled by the caller, who has the reports
             "median_budget_s": _shown(float(med["m"][0]), last),
             "median_budget_ci": [_shown(float(med_ci["m"][0, 0]), last),
                                  _shown(float(med_ci["m"][1, 0]), last)],

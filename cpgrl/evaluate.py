@@ -219,14 +219,20 @@ def push_results(trajs: list[dict], impulses: list[float], push_time_s: float,
                             "fell_at_s": t_end if fell else None, "fell_before_push": before}  # fmt: skip
     out = {"pushes": table}
     for sign, name in ((1.0, "forward"), (-1.0, "backward")):
-        tried = sorted(abs(j) for j in impulses if j * sign > 0)
-        largest = 0.0 if tried else None
-        for j in tried:
-            if not table[f"{sign * j:+g}"]["survived"]:
-                break
-            largest = j
-        out[f"largest_push_{name}_ns"] = largest
+        tried = {abs(j): bool(table[f"{j:+g}"]["survived"]) for j in impulses if j * sign > 0}
+        out[f"largest_push_{name}_ns"] = largest_survived(tried) if tried else None
     return out
+
+
+def largest_survived(survived: dict[float, bool]) -> float:
+    """The largest push size whose every smaller size survived too (``survived``: size ->
+    whether it did); 0 when the smallest did not."""
+    largest = 0.0
+    for j in sorted(survived):
+        if not survived[j]:
+            break
+        largest = j
+    return largest
 
 
 def evaluate(make_env: Callable[[list[list[Perturbation]], float], object], policy,
@@ -304,12 +310,13 @@ def evaluate_walk(
     criterion: WalkCriterion | None = None,
 ) -> dict:
     """The walk test alone: a ``criterion.duration_s`` episode from the reference initial
-    condition without exploration noise; returns :func:`trajectory_metrics`."""
-    criterion = criterion or WalkCriterion()
-    cfg = dataclasses.replace(env_config, init_noise=0.0)
-    return trajectory_metrics(
-        rollout_controller(cfg, cpg_config, actor, criterion.duration_s), criterion
-    )
+    condition without exploration noise; returns :func:`trajectory_metrics` (those of
+    :func:`cpgrl.protocol.controller_walk_test`, the one walk test, without its budget
+    and push-timing entries)."""
+    from cpgrl.protocol import controller_walk_test
+
+    metrics, _ = controller_walk_test(env_config, cpg_config, actor, criterion)
+    return {k: v for k, v in metrics.items() if k not in ("sim_s", "push_reference_s")}
 
 
 def summary(result: dict) -> dict:

@@ -130,10 +130,9 @@ def gait_metrics(
         the window: mean_speed_mps, stride_period_s, stride_length_m, duty_factor
         (raw contact), stance_r / stance_l (debounced), touchdowns_r / touchdowns_l
         (debounced), alternation (fraction of consecutive touchdowns that switch
-        foot; None with fewer than two), hip_height_min_m, hip_height_max_m,
-        first_touchdown_r_s (the window's first right touchdown; the protocol's push
-        phases count from it); and max_abs_thigh_rad over the whole run. A run that
-        fell has no gait: its window measures are None.
+        foot; None with fewer than two), hip_height_min_m, hip_height_max_m; and
+        max_abs_thigh_rad over the whole run. A run that fell has no gait: its window
+        measures are None.
     """
     criterion = criterion or WalkCriterion()
     t = np.asarray(t, dtype=float)
@@ -152,7 +151,7 @@ def gait_metrics(
     }
     keys = ("mean_speed_mps", "stride_period_s", "stride_length_m", "duty_factor",
             "hip_height_min_m", "hip_height_max_m", "touchdowns_r", "touchdowns_l",
-            "stance_r", "stance_l", "alternation", "first_touchdown_r_s")  # fmt: skip
+            "stance_r", "stance_l", "alternation")  # fmt: skip
     if fell:
         return {**out, **dict.fromkeys(keys)}
     w = t >= t0
@@ -171,8 +170,6 @@ def gait_metrics(
         out[f"touchdowns_{name}"] = int(len(td))
         out[f"stance_{name}"] = float(stance[w, leg].mean())
         events += [(float(t[i]), leg) for i in td]
-        if name == "r":
-            out["first_touchdown_r_s"] = float(t[td[0]]) if len(td) else None
         if len(td) > 1:
             periods.append(np.diff(t[td]))
             lengths.append(np.diff(hip_x[td]))

@@ -33,7 +33,12 @@ import numpy as np
 
 from cpgrl.envs.body import perturbed_start
 from cpgrl.envs.perturbations import Perturbation, push
-from cpgrl.evaluate import controller_env_factory, rollout_policy, trajectory_metrics
+from cpgrl.evaluate import (
+    controller_env_factory,
+    largest_survived,
+    rollout_policy,
+    trajectory_metrics,
+)
 from cpgrl.gait import WalkCriterion, touchdown_indices
 from cpgrl.validation import check_float, check_int
 
@@ -305,17 +310,12 @@ def run_trials(make_env: MakeEnv, policy, protocol: ProtocolConfig, criterion: W
 def largest_every_phase(rows: list[dict], sign: float, ts: TrialSet) -> float:
     """The largest push of this sign survived at every phase, with every smaller push
     of that sign survived there too (0 when the smallest fails at some phase)."""
-    sizes = sorted(abs(j) for j in ts.impulses if j * sign > 0)
     best = []
     for k in range(len(ts.phases)):
-        got = {abs(r["impulse_ns"]): r["passed"] for r in rows
-               if r["kind"] == "push" and r["index"] == k and r["impulse_ns"] * sign > 0}  # fmt: skip
-        largest = 0.0
-        for j in sizes:
-            if not got.get(j, False):
-                break
-            largest = j
-        best.append(largest)
+        got = {abs(j): False for j in ts.impulses if j * sign > 0}
+        got.update({abs(r["impulse_ns"]): r["passed"] for r in rows
+                    if r["kind"] == "push" and r["index"] == k and r["impulse_ns"] * sign > 0})  # fmt: skip
+        best.append(largest_survived(got))
     return float(min(best)) if best else 0.0
 
 
@@ -350,6 +350,16 @@ def result_score(walks: bool, fraction: float, tie: float) -> list:
     walk test's distance for a walking controller, the time survived for one that
     fell)."""
     return [int(walks), float(fraction), float(tie)]
+
+
+@dataclass
+class ResultState:
+    """What :class:`ResultTracker` keeps between walk tests (a method's state holds these
+    three fields; a search keeps this object, the learner its ``TrainState``)."""
+
+    result: dict | None = None
+    held: int = 0
+    settled: dict | None = None
 
 
 class ResultTracker:

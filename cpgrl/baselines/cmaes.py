@@ -34,7 +34,7 @@ from cpgrl.cpg.feedback import (
 from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
 from cpgrl.gait import WalkCriterion
-from cpgrl.protocol import Ledger, ProtocolConfig, ResultTracker, controller_walk_test
+from cpgrl.protocol import Ledger, ProtocolConfig, ResultState, ResultTracker, controller_walk_test
 from cpgrl.validation import check_float, check_int
 
 log = logging.getLogger(__name__)
@@ -82,14 +82,6 @@ METRICS = ("episode", "return", "distance_m", "episode_length_s", *[f"a{i}" for 
            "result_episode", "train_sim_s", "eval_sim_s", "wall_s")  # fmt: skip
 
 
-@dataclass
-class SearchState:
-    """The result tracker's state of a search (:class:`cpgrl.protocol.ResultTracker`)."""
-
-    result: dict | None = None
-    held: int = 0
-    settled: dict | None = None
-
 
 def population_returns(env: VirtualBipedEnv, gains: np.ndarray) -> list[dict]:
     """One noise-free episode of each row of ``gains`` ``(P, 8)``, side by side on ``env``
@@ -133,7 +125,7 @@ def run_cmaes(
     criterion = criterion or WalkCriterion()
     protocol = protocol or ProtocolConfig()
     ledger = Ledger(protocol.budgets_s())
-    track = SearchState()
+    track = ResultState()
     tracker = ResultTracker(protocol, criterion, env_cfg, cpg_cfg, cfg.result_every,
                             cfg.settle_after, batch=1)  # fmt: skip
     current = lambda: tracker.current(track)  # noqa: E731

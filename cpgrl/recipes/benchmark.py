@@ -69,9 +69,7 @@ def table(methods: dict[str, list[Path]], baseline: str | None = None, backend: 
         spent = [{"train_sim_s": r["marks"][-1]["train_s"], "eval_sim_s": r["marks"][-1]["eval_s"],
                   "total_sim_s": r["marks"][-1]["train_s"] + r["marks"][-1]["eval_s"],
                   "episodes": r["marks"][-1]["episodes"]} for r in reports]  # fmt: skip
-        stats = method_stats(b, marks)
-        stats.pop("robust_at_last_mark")
-        rows[name] = {**stats,
+        rows[name] = {**method_stats(b, marks),
                       "seeds": sorted(r["seed"] for r in reports),
                       "backends": sorted({r["backend"] for r in reports}),
                       "final_fraction_median": statistics.median(r["marks"][-1]["fraction"] for r in reports),
