@@ -155,11 +155,15 @@ def structured_feedback(s, gains, basis=FEEDBACK_BASIS):
     return batch_invariant_matvec(feedback_matrix(gains, basis), s)
 
 
+def feedback_matrices(gains, basis):
+    """:func:`feedback_matrix` of each row of ``gains (..., 8)``: ``(..., 12, 8)``."""
+    return (gains @ basis.reshape(8, -1)).reshape(*gains.shape[:-1], N_NEURONS, 8)
+
+
 def feedback_per_row(s, gains, basis):
     """``Feed(S_i; a_i)`` with one set of gains per row: ``gains (..., 8)`` matching the
     leading dimensions of ``s (..., 8)`` (or ``(8,)`` for all); torch tensors."""
-    a = (gains @ basis.reshape(8, -1)).reshape(*gains.shape[:-1], N_NEURONS, 8)
-    return (s[..., None, :] * a).sum(-1)
+    return (s[..., None, :] * feedback_matrices(gains, basis)).sum(-1)
 
 
 def batch_invariant_matvec(a, x):

@@ -312,11 +312,16 @@ class TagaBipedEnv(EnvBase):
         if not np.isfinite(a).all():
             bad = np.argwhere(~np.isfinite(a))[:4].tolist()
             raise ValueError(f"{key!r} has non-finite entries at (env, index) {bad}")
+        return np.clip(a, *self._action_bounds())
+
+    def _action_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The action spec's bounds ``(low, high)``, float64 ``(n, A)`` (cached per spec)."""
+        spec = self.action_spec
         if self._bounds is None or self._bounds[0] is not spec:
             low = spec.space.low.detach().cpu().double().numpy().reshape(self.n_envs, -1)
             high = spec.space.high.detach().cpu().double().numpy().reshape(self.n_envs, -1)
             self._bounds = (spec, low, high)
-        return np.clip(a, self._bounds[1], self._bounds[2])
+        return self._bounds[1], self._bounds[2]
 
     # ------------------------------------------------------------------ reset / step
     def _initial_state(self, i: int) -> tuple[np.ndarray, np.ndarray]:
@@ -529,11 +534,13 @@ class TagaBipedEnv(EnvBase):
             root_flags[t + 1] = np.where(done[:, None], root_flags[t], next_flags[t])
             if done.any() if until == "any" else done.all():
                 break
+        outs = {k: torch.stack(vals) for k, vals in outs.items()}
         return self._stack_rollout(roots[:steps], root_flags[:steps], nexts[:steps],
                                    next_flags[:steps], outs, steps)  # fmt: skip
 
     def _stack_rollout(self, roots, root_flags, nexts, next_flags, outs, steps) -> TensorDict:
-        """The rollout tensordict ``(*batch, T)`` of the stacked buffers (as torchrl's)."""
+        """The rollout tensordict ``(*batch, T)`` of the stacked buffers (as torchrl's);
+        ``outs``: the policy's outputs, ``(T, *batch, ...)`` each."""
         bs = self.batch_size
         order = (1, 0, 2) if len(bs) else (0, 1, 2)
         shape = (*bs, steps) if len(bs) else (steps,)
@@ -545,9 +552,8 @@ class TagaBipedEnv(EnvBase):
 
         root = td(roots, root_flags, True)
         root["next"] = td(nexts, next_flags, False)
-        for k, vals in outs.items():
-            v = torch.stack(vals, dim=len(bs))
-            root.set(k, v if len(bs) else v.reshape(*shape, *v.shape[1:]))
+        for k, v in outs.items():
+            root.set(k, v.movedim(0, len(bs)).contiguous() if len(bs) else v)
         return root
 
     # ------------------------------------------------------------------ misc

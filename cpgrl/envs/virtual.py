@@ -31,10 +31,10 @@ from torchrl.data import Bounded, Composite, Unbounded
 
 from cpgrl.cpg import matsuoka
 from cpgrl.cpg.network import CPGConfig
-from cpgrl.envs import kernels, perturbations
+from cpgrl.envs import episode, kernels, perturbations
 from cpgrl.envs.biped_env import BipedEnvConfig, TagaBipedEnv, check_batch_size
 from cpgrl.envs.reference import TORQUE_MATRIX
-from cpgrl.validation import check_float
+from cpgrl.validation import check_choice, check_float
 
 # A neuron state beyond this magnitude is a blow-up of the CPG's integration (Taga's gait
 # keeps |u| below about 10; the action is bounded by ``action_limit``).
@@ -51,14 +51,22 @@ class VirtualEnvConfig(BipedEnvConfig):
             (35 ms falls at u0 = 6.0, 40 ms at 5.5; ``docs/physics.md``).
         action_limit: bound on each entry of the action ``u`` (Taga's feedback peaks at
             about 14 in the reference gait).
+        rollout: how :meth:`VirtualBipedEnv.fast_rollout` runs an episode: ``"compiled"``
+            (one compiled call per rollout, :mod:`cpgrl.envs.episode`, where it applies:
+            the native backend, the paper's reward and a CPG feedback actor without
+            ``W_act``; the step-by-step path otherwise) or ``"stepwise"`` (always the
+            step-by-step path, the reference). The same trajectories to the bit; the
+            default by ``benchmarks/bench.py`` (docs/speed.md).
     """
 
     n_substeps: int = 30
     action_limit: float = 50.0
+    rollout: str = "compiled"
 
     def __post_init__(self):
         super().__post_init__()
         check_float("env.action_limit", self.action_limit, 0.0, lo_open=True)
+        check_choice("env.rollout", self.rollout, ("compiled", "stepwise"))
 
 
 class VirtualBipedEnv(TagaBipedEnv):
@@ -132,6 +140,17 @@ class VirtualBipedEnv(TagaBipedEnv):
             self._u[lost] = self._uv_prev[0][lost]
             self._v[lost] = self._uv_prev[1][lost]
         return self._tau_seq, lost
+
+    def fast_rollout(self, policy, max_steps: int, until: str = "any"):
+        """:meth:`TagaBipedEnv.fast_rollout`, in one compiled call where
+        ``env.rollout="compiled"`` and the case allows (:func:`cpgrl.envs.episode.plan`);
+        ``self.last_rollout`` says which path ran."""
+        check_choice("fast_rollout's until", until, ("any", "all"))
+        plan = episode.plan(self, policy) if self.config.rollout == "compiled" else None
+        self.last_rollout = "stepwise" if plan is None else "compiled"
+        if plan is None:
+            return super().fast_rollout(policy, max_steps, until)
+        return self._stack_rollout(*episode.rollout(self, plan, max_steps, until))
 
     def _reset_internal(self, idx):
         self._u[idx] = 0.0

@@ -99,10 +99,14 @@ def grad_input(x, mu, prec, logdet_cov, w, alive, origin=None):
     dQ/dz = sum_i N_i(z) [ W_i^T - (q_i(z) - Q(z)) Sigma_i^-1 (z - mu_i) ]
     """
     q = unit_outputs(x, w, origin)  # (B, M, 1)
-    act = torch.softmax(_usable(log_gaussian(x, mu, prec, logdet_cov, alive), q), dim=-1)
+    d = (x[:, None, :] - mu[None]).transpose(0, 1)  # (M, B, N)
+    d_prec = d @ prec  # Sigma^-1 (x - mu), (M, B, N); prec is symmetric
+    # the Mahalanobis distances from the same product (mahalanobis_sq's formula)
+    maha = (d * d_prec).sum(-1).transpose(0, 1).clamp(min=0.0)
+    lg = log_gaussian(x, mu, prec, logdet_cov, alive, maha=maha)
+    act = torch.softmax(_usable(lg, q), dim=-1)
     q = torch.where(q.abs() < Q_LIMIT, q, 0.0)[..., 0]  # (B, M)
     big_q = (act * q).sum(-1, keepdim=True)
-    d = (x[:, None, :] - mu[None]).transpose(0, 1)  # (M, B, N)
-    pd = (d @ prec).transpose(0, 1)  # Sigma^-1 (x - mu), (B, M, N); prec is symmetric
+    pd = d_prec.transpose(0, 1)  # (B, M, N)
     lin = w[:, 0, :-1]  # (M, N)
     return (act[:, None, :] @ (lin[None] - (q - big_q)[..., None] * pd))[:, 0]

@@ -113,20 +113,37 @@ class FlexorNoise(nn.Module):
     def forward(self, action: torch.Tensor) -> torch.Tensor:
         if self.sigma <= 0:
             return action
-        if self.antithetic and action.dim() >= 2 and action.shape[0] % 2 == 0:
-            half = torch.randn(
-                action.shape[0] // 2, *action.shape[1:-1], 6, generator=self.generator
-            )
-            xi = torch.cat([half, -half])
-        else:
-            xi = torch.randn(*action.shape[:-1], 6, generator=self.generator)
+        return action + self._scaled(self._correlated(self._draw(action.shape)), action.shape,
+                                     action.dtype)  # fmt: skip
+
+    def episode(self, shape, steps: int) -> torch.Tensor:
+        """``(steps, *shape)`` float32: the noise :meth:`forward` would add to ``steps``
+        successive actions of ``shape`` (the compiled episode path's): the same draws,
+        one per step, and the same float32 arithmetic, done for all steps at once where
+        it is elementwise."""
+        shape = torch.Size(shape)
+        xi = torch.stack([self._correlated(self._draw(shape)) for _ in range(steps)])
+        return self._scaled(xi, torch.Size((steps, *shape)), torch.float32)
+
+    def _draw(self, shape: torch.Size) -> torch.Tensor:
+        """One step's standard normal draws ``(*shape[:-1], 6)`` (mirrored in a batch)."""
+        if self.antithetic and len(shape) >= 2 and shape[0] % 2 == 0:
+            half = torch.randn(shape[0] // 2, *shape[1:-1], 6, generator=self.generator)
+            return torch.cat([half, -half])
+        return torch.randn(*shape[:-1], 6, generator=self.generator)
+
+    def _correlated(self, xi: torch.Tensor) -> torch.Tensor:
+        """The AR(1) step (``corr > 0``; its state kept)."""
         if self.corr > 0:
             z = self._z
             fresh = z is None or z.shape != xi.shape
             xi = xi if fresh else self.corr * z + math.sqrt(1.0 - self.corr**2) * xi
             self._z = xi
+        return xi
+
+    def _scaled(self, xi: torch.Tensor, shape: torch.Size, dtype) -> torch.Tensor:
         eps = xi * self.sigma
-        return action + (eps[..., :, None] * self.sign).reshape(action.shape).to(action.dtype)
+        return (eps[..., :, None] * self.sign).reshape(shape).to(dtype)
 
 
 class GainNoise(nn.Module):
