@@ -18,21 +18,56 @@ from numba import njit
 
 
 @njit(cache=True)
-def _relu_dot(u, b, mat, i):
-    """``sum_j relu(u[b, j]) mat[i, j]``, relu written as in ``matsuoka.relu``."""
-    s = 0.0
+def _nonzeros(mat):
+    """The nonzero entries of each row of ``mat``, in column order, as ``(ptr, col,
+    val)`` (row ``i``'s are ``ptr[i]:ptr[i + 1]``). A sum over a row that skips its zero
+    entries is the full sum to the bit: a sum that starts at +0 is never -0, and adding
+    a product with a zero weight (+-0) leaves any other value as it is. (A non-finite
+    input makes its own neuron non-finite either way: the interval is lost.)"""
+    rows, cols = mat.shape
+    ptr = np.zeros(rows + 1, dtype=np.int64)
+    for i in range(rows):
+        ptr[i + 1] = ptr[i]
+        for j in range(cols):
+            if mat[i, j] != 0.0:
+                ptr[i + 1] += 1
+    col = np.empty(ptr[rows], dtype=np.int64)
+    val = np.empty(ptr[rows])
+    k = 0
+    for i in range(rows):
+        for j in range(cols):
+            if mat[i, j] != 0.0:
+                col[k] = j
+                val[k] = mat[i, j]
+                k += 1
+    return ptr, col, val
+
+
+@njit(cache=True)
+def _relu_row(u, b, y):
+    """``y = relu(u[b])``, relu written as in ``matsuoka.relu``."""
     for j in range(u.shape[1]):
         uj = u[b, j]
-        s += (uj + abs(uj)) * 0.5 * mat[i, j]
+        y[j] = (uj + abs(uj)) * 0.5
+
+
+@njit(cache=True)
+def _dot(y, ptr, col, val, i):
+    """``sum_j y[j] mat[i, j]`` over row ``i``'s nonzero entries, in column order."""
+    s = 0.0
+    for k in range(ptr[i], ptr[i + 1]):
+        s += y[col[k]] * val[k]
     return s
 
 
 @njit(cache=True)
-def _derivatives(u, v, drive, w, tau, tau_adapt, beta, u0, du, dv):
+def _derivatives(u, v, drive, w_nz, tau, tau_adapt, beta, u0, du, dv, y):
     n, m = u.shape
+    ptr, col, val = w_nz
     for b in range(n):
+        _relu_row(u, b, y)
         for i in range(m):
-            s = _relu_dot(u, b, w, i)
+            s = _dot(y, ptr, col, val, i)
             ui = u[b, i]
             du[b, i] = (-ui + s - beta * v[b, i] + u0[b] + drive[b, i]) / tau[i]
             dv[b, i] = (-v[b, i] + (ui + abs(ui)) * 0.5) / tau_adapt[i]
@@ -46,7 +81,8 @@ def cpg_interval(u, v, drive, alive, dt, n_steps, w, tau, tau_adapt, beta, u0,
     Before each step ``k`` writes ``torques[k] = relu(u) @ torque_matrix`` (the model
     torques the body receives during that physics step), then advances ``(u, v)`` in
     place by explicit Euler (``rk4`` False) or classical RK4, for the rows where
-    ``alive`` is True (the others keep their state).
+    ``alive`` is True (the others keep their state). The sums run over the nonzero
+    weights only (:func:`_nonzeros`: the same numbers).
 
     Shapes: ``u, v, drive`` (n, 12); ``alive`` (n,); ``w`` (12, 12); ``tau, tau_adapt``
     (12,); ``u0`` (n,), the tonic drive of each sub-env; ``torque_matrix`` (12, 6);
@@ -54,7 +90,9 @@ def cpg_interval(u, v, drive, alive, dt, n_steps, w, tau, tau_adapt, beta, u0,
     """
     n, m = u.shape
     n_out = torque_matrix.shape[1]
-    tm_t = torque_matrix.T
+    w_nz = _nonzeros(w)
+    t_ptr, t_col, t_val = _nonzeros(np.ascontiguousarray(torque_matrix.T))
+    y = np.empty(m)
     du = np.empty_like(u)
     dv = np.empty_like(v)
     if rk4:
@@ -64,9 +102,10 @@ def cpg_interval(u, v, drive, alive, dt, n_steps, w, tau, tau_adapt, beta, u0,
         tu, tv = np.empty_like(u), np.empty_like(v)
     for k in range(n_steps):
         for b in range(n):
+            _relu_row(u, b, y)
             for c in range(n_out):
-                torques[k, b, c] = _relu_dot(u, b, tm_t, c)
-        _derivatives(u, v, drive, w, tau, tau_adapt, beta, u0, du, dv)
+                torques[k, b, c] = _dot(y, t_ptr, t_col, t_val, c)
+        _derivatives(u, v, drive, w_nz, tau, tau_adapt, beta, u0, du, dv, y)
         if not rk4:
             for b in range(n):
                 if alive[b]:
@@ -76,13 +115,13 @@ def cpg_interval(u, v, drive, alive, dt, n_steps, w, tau, tau_adapt, beta, u0,
             continue
         tu[:] = u + 0.5 * dt * du
         tv[:] = v + 0.5 * dt * dv
-        _derivatives(tu, tv, drive, w, tau, tau_adapt, beta, u0, k2u, k2v)
+        _derivatives(tu, tv, drive, w_nz, tau, tau_adapt, beta, u0, k2u, k2v, y)
         tu[:] = u + 0.5 * dt * k2u
         tv[:] = v + 0.5 * dt * k2v
-        _derivatives(tu, tv, drive, w, tau, tau_adapt, beta, u0, k3u, k3v)
+        _derivatives(tu, tv, drive, w_nz, tau, tau_adapt, beta, u0, k3u, k3v, y)
         tu[:] = u + dt * k3u
         tv[:] = v + dt * k3v
-        _derivatives(tu, tv, drive, w, tau, tau_adapt, beta, u0, k4u, k4v)
+        _derivatives(tu, tv, drive, w_nz, tau, tau_adapt, beta, u0, k4u, k4v, y)
         for b in range(n):
             if alive[b]:
                 for i in range(m):
