@@ -23,7 +23,14 @@ a batch counts every sub-env's steps); every ratio is to the raw rate of this sa
 * ``cmaes_generation_<backend>``: one CMA-ES generation (10 candidates, 5 s episodes),
   wall seconds;
 * ``parallel``: torchrl's ``ParallelEnv`` of 2 workers x 4 PyBullet virtual systems with
-  the feedback actor, stepped through torchrl (unless ``--no-parallel``).
+  the feedback actor, stepped through torchrl (unless ``--no-parallel``);
+* ``floor``: each unit of work (a training episode at batch 1 and 8, an ES generation,
+  the report test) compiled and step by step, as a ratio to the physics-only time of
+  the same simulation (``bench_floor.py``), measured first, while the serial kernel runs.
+
+The stages on the native backend run the compiled episode path where it applies
+(``env.rollout=compiled``, the default: ``virtual_feedback_native_*``,
+``episode_5s_native*``, ``cmaes_generation_native``).
 
 Prints the platform and thread settings; the last stdout line is one JSON object.
 """
@@ -45,6 +52,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_env import env_rate, raw_rate  # noqa: E402
+from bench_floor import measure as floor_measure  # noqa: E402
 
 from cpgrl.algos.cpg_ac import AlgoConfig, build, train  # noqa: E402
 from cpgrl.algos.critics import CriticConfig, NGnetCritic  # noqa: E402
@@ -185,6 +193,8 @@ def main() -> None:
         out[f"{name}_ratio"] = round(rate / raw, 4)
 
     put("api_floor", api_floor_rate(args.seconds))
+    out["floor"] = floor_measure()
+    torch.set_num_threads(threads)
     # the body env and the critic (torch at this process's threads) before the native
     # kernel's parallel (OpenMP) pool first runs: its spinning threads then slow torch
     # ops (docs/speed.md, "Threads"); measured after it, the body env read 70 steps/s

@@ -10,13 +10,15 @@ copied) of every native physics built while it is open; :func:`replay` builds fr
 physics of the same sizes and settings and makes the same calls again, timing them: the
 same trajectories (the physics is deterministic), with nothing around them. The ratio of
 a piece of work's wall time to this is how far it is from its physics floor (issue 34).
-Record with ``env.rollout="stepwise"`` (the compiled episode path calls the physics
+Physics built before the recording are replayed from a copy of their state at their
+first advance. Record with ``env.rollout="stepwise"`` (the compiled episode path calls the physics
 kernel directly, not the seam).
 """
 
 from __future__ import annotations
 
 import contextlib
+import copy
 import time
 
 import numpy as np
@@ -44,6 +46,10 @@ def recording():
         return reset(self, idx, q, dq)
 
     def _advance(self, torques, active, push=None):
+        if not hasattr(self, "_rec"):  # built before the recording: replayed from a copy
+            self._rec = len(made)
+            made.append(self)
+            calls.append((self._rec, "copy", copy.deepcopy(self)))
         calls.append((self._rec, "advance", (np.array(torques), np.array(active), push)))
         return advance(self, torques, active, push)
 
@@ -73,6 +79,9 @@ def replay(calls: list[tuple]) -> float:
     phys: dict[int, NativePhysics] = {}
     wall = 0.0
     for k, kind, args in calls:
+        if kind == "copy":
+            phys[k] = copy.deepcopy(args)
+            continue
         if kind == "new":
             n, config, terrain, gate = args
             phys[k] = NativePhysics(n, config, terrain, gate)

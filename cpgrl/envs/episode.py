@@ -21,6 +21,11 @@ or of a :class:`~cpgrl.cpg.feedback.FeedbackPopulation`, or the learner's
 takes the step-by-step path. ``env.rollout`` (``VirtualEnvConfig.rollout``) chooses
 between the two; ``"compiled"``, the default, was chosen by ``benchmarks/bench.py``.
 
+numba's disk cache keys a compiled function on its own source file only: after an edit
+to a kernel it calls in another module (:mod:`cpgrl.envs.kernels`, the native physics,
+:mod:`cpgrl.envs.physics.model`), delete the ``*.nbi`` / ``*.nbc`` files under
+``cpgrl/envs/__pycache__`` or this kernel runs the old code (a fresh install has none).
+
 One assumption about torch is checked, not derived: that it sums the eight products of
 the structured feedback ``(s[..., None, :] * A).sum(-1)`` in order (it does, on this
 CPU, at every batch size; ``tests/test_episode.py`` checks it first).
@@ -52,13 +57,14 @@ _CODES = {"time": 0, "hip_height": 1, "foot_height": 2, "reward_height": 3,
 
 
 @njit(cache=True)
-def _feedback(buf, s_col, a, row, add_zero, out):
-    """``Feed_j = sum_k s_k A[row, j, k]`` in float32, k in order (torch's sum of the
-    materialized products), plus ``W_act y`` = +0 where the actor adds it."""
+def _feedback(roots, t, row, s_col, a, add_zero, out):
+    """``Feed_j = sum_k s_k A[row, j, k]`` in float32 for the sensors ``s`` of
+    ``roots[t, row]``, k in order (torch's sum of the materialized products), plus
+    ``W_act y`` = +0 where the actor adds it."""
     for j in range(12):
-        acc = buf[s_col] * a[row, j, 0]
+        acc = roots[t, row, s_col] * a[row, j, 0]
         for k in range(1, 8):
-            acc = acc + buf[s_col + k] * a[row, j, k]
+            acc = acc + roots[t, row, s_col + k] * a[row, j, k]
         if add_zero:
             acc = acc + np.float32(0.0)
         out[j] = acc
@@ -109,10 +115,9 @@ def virtual_episode(roots, root_flags, nexts, next_flags, out_mean, out_action,
             any_done = any_done or done[i]
         # --- the policy, on the root of step t
         for i in range(n):
-            rt = roots[t, i]
-            _feedback(rt, s_col, a_mean, i, add_zero, mean)
+            _feedback(roots, t, i, s_col, a_mean, add_zero, mean)
             if mode == GAINS:
-                _feedback(rt, s_col, a_exec, i, add_zero, raw)
+                _feedback(roots, t, i, s_col, a_exec, add_zero, raw)
             elif mode == NOISE:
                 for j in range(12):
                     raw[j] = mean[j] + noise[t, i, j]
@@ -256,12 +261,17 @@ def virtual_episode(roots, root_flags, nexts, next_flags, out_mean, out_action,
         n_done = 0
         for i in range(n):
             done[i] = done[i] or next_flags[t, i, 4]
-            src = roots[t] if done[i] else nexts[t]
-            srcf = root_flags[t] if done[i] else next_flags[t]
-            roots[t + 1, i, :] = src[i, :]
-            root_flags[t + 1, i, :] = srcf[i, :]
-            if done[i]:
+            if done[i]:  # a finished sub-env's root stays put
                 n_done += 1
+                for c in range(roots.shape[2]):
+                    roots[t + 1, i, c] = roots[t, i, c]
+                for c in range(5):
+                    root_flags[t + 1, i, c] = root_flags[t, i, c]
+            else:
+                for c in range(roots.shape[2]):
+                    roots[t + 1, i, c] = nexts[t, i, c]
+                for c in range(5):
+                    root_flags[t + 1, i, c] = next_flags[t, i, c]
         if (n_done == n) if until_all else (n_done > 0):
             break
     return taken, -1, -1

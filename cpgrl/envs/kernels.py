@@ -61,10 +61,12 @@ def _dot(y, ptr, col, val, i):
 
 
 @njit(cache=True)
-def _derivatives(u, v, drive, w_nz, tau, tau_adapt, beta, u0, du, dv, y):
+def _derivatives(u, v, drive, w_nz, tau, tau_adapt, beta, u0, du, dv, y, alive):
     n, m = u.shape
     ptr, col, val = w_nz
     for b in range(n):
+        if not alive[b]:
+            continue
         _relu_row(u, b, y)
         for i in range(m):
             s = _dot(y, ptr, col, val, i)
@@ -81,8 +83,9 @@ def cpg_interval(u, v, drive, alive, dt, n_steps, w, tau, tau_adapt, beta, u0,
     Before each step ``k`` writes ``torques[k] = relu(u) @ torque_matrix`` (the model
     torques the body receives during that physics step), then advances ``(u, v)`` in
     place by explicit Euler (``rk4`` False) or classical RK4, for the rows where
-    ``alive`` is True (the others keep their state). The sums run over the nonzero
-    weights only (:func:`_nonzeros`: the same numbers).
+    ``alive`` is True (the others keep their state, and their ``torques`` are not
+    written). The sums run over the nonzero weights only (:func:`_nonzeros`: the same
+    numbers).
 
     Shapes: ``u, v, drive`` (n, 12); ``alive`` (n,); ``w`` (12, 12); ``tau, tau_adapt``
     (12,); ``u0`` (n,), the tonic drive of each sub-env; ``torque_matrix`` (12, 6);
@@ -93,19 +96,21 @@ def cpg_interval(u, v, drive, alive, dt, n_steps, w, tau, tau_adapt, beta, u0,
     w_nz = _nonzeros(w)
     t_ptr, t_col, t_val = _nonzeros(np.ascontiguousarray(torque_matrix.T))
     y = np.empty(m)
-    du = np.empty_like(u)
-    dv = np.empty_like(v)
+    du = np.zeros_like(u)
+    dv = np.zeros_like(v)
     if rk4:
-        k2u, k2v = np.empty_like(u), np.empty_like(v)
-        k3u, k3v = np.empty_like(u), np.empty_like(v)
-        k4u, k4v = np.empty_like(u), np.empty_like(v)
+        k2u, k2v = np.zeros_like(u), np.zeros_like(v)
+        k3u, k3v = np.zeros_like(u), np.zeros_like(v)
+        k4u, k4v = np.zeros_like(u), np.zeros_like(v)
         tu, tv = np.empty_like(u), np.empty_like(v)
     for k in range(n_steps):
         for b in range(n):
+            if not alive[b]:  # (its torques and derivatives are not used)
+                continue
             _relu_row(u, b, y)
             for c in range(n_out):
                 torques[k, b, c] = _dot(y, t_ptr, t_col, t_val, c)
-        _derivatives(u, v, drive, w_nz, tau, tau_adapt, beta, u0, du, dv, y)
+        _derivatives(u, v, drive, w_nz, tau, tau_adapt, beta, u0, du, dv, y, alive)
         if not rk4:
             for b in range(n):
                 if alive[b]:
@@ -115,13 +120,13 @@ def cpg_interval(u, v, drive, alive, dt, n_steps, w, tau, tau_adapt, beta, u0,
             continue
         tu[:] = u + 0.5 * dt * du
         tv[:] = v + 0.5 * dt * dv
-        _derivatives(tu, tv, drive, w_nz, tau, tau_adapt, beta, u0, k2u, k2v, y)
+        _derivatives(tu, tv, drive, w_nz, tau, tau_adapt, beta, u0, k2u, k2v, y, alive)
         tu[:] = u + 0.5 * dt * k2u
         tv[:] = v + 0.5 * dt * k2v
-        _derivatives(tu, tv, drive, w_nz, tau, tau_adapt, beta, u0, k3u, k3v, y)
+        _derivatives(tu, tv, drive, w_nz, tau, tau_adapt, beta, u0, k3u, k3v, y, alive)
         tu[:] = u + dt * k3u
         tv[:] = v + dt * k3v
-        _derivatives(tu, tv, drive, w_nz, tau, tau_adapt, beta, u0, k4u, k4v, y)
+        _derivatives(tu, tv, drive, w_nz, tau, tau_adapt, beta, u0, k4u, k4v, y, alive)
         for b in range(n):
             if alive[b]:
                 for i in range(m):
