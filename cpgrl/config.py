@@ -12,13 +12,14 @@ from __future__ import annotations
 import dataclasses
 import importlib.util
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from cpgrl.algos.cpg_ac import EXPLORATIONS, UPDATES, AlgoConfig
 from cpgrl.algos.cpg_ac.config import from_legacy, is_legacy
+from cpgrl.algos.cpg_ac.parts import typed_part
 from cpgrl.algos.critics import CriticConfig
 from cpgrl.baselines.cmaes import CMAESConfig
 from cpgrl.baselines.ppo import PPOConfig
@@ -29,6 +30,7 @@ from cpgrl.evaluate import EvalConfig
 from cpgrl.gait import WalkCriterion
 from cpgrl.protocol import ProtocolConfig
 from cpgrl.robustness import BatteryConfig
+from cpgrl.search import SEARCHES, SearchLoopConfig
 from cpgrl.validation import check_choice, check_float, check_int, choice_enum
 
 
@@ -175,6 +177,31 @@ class CMAESRunConfig:
 
 
 @dataclass
+class SearchRunConfig:
+    """``experiments/train_search.py``: a black-box search over the eight gains
+    (``search=cmaes|random|ars|pgpe|bo``, :mod:`cpgrl.search`), its loop keys ``loop.*``."""
+
+    env: VirtualEnvConfig = field(default_factory=lambda: VirtualEnvConfig(backend="native"))
+    cpg: CPGConfig = field(default_factory=CPGConfig)
+    actor: ActorConfig = field(default_factory=ActorConfig)
+    search: Any = None
+    PARTS: ClassVar[tuple[str, ...]] = ("search",)  # chosen by kind
+    loop: SearchLoopConfig = field(default_factory=SearchLoopConfig)
+    criterion: WalkCriterion = field(default_factory=WalkCriterion)
+    evaluation: EvalConfig = field(default_factory=EvalConfig)
+    protocol: ProtocolConfig = field(default_factory=ProtocolConfig)
+    video: VideoConfig = field(default_factory=lambda: VideoConfig(enabled=False))
+    seed: int = 0
+    resume: Any = False  # true, false or "auto" (runfolder.start_run)
+    torch_threads: int = 1  # torch and the native physics kernel (set_threads)
+
+    def __post_init__(self):
+        self.search = typed_part("search", self.search, SEARCHES, "cmaes")
+        check_run(self)
+        check_in_box(self.actor.gains, self.loop.bound, "loop.bound")  # the search's box
+
+
+@dataclass
 class PPORunConfig:
     """``experiments/train_ppo.py``: TorchRL's PPO on the torque or the virtual env, or
     CPG-PPO (``ppo.env=cpg``: the feedback actor from ``actor``'s initial gains)."""
@@ -275,6 +302,9 @@ def register_configs() -> ConfigStore:
     cs.store(name="walk_schema", node=WalkRunConfig)
     cs.store(name="train_schema", node=schema_node(TrainRunConfig))
     cs.store(name="cmaes_schema", node=CMAESRunConfig)
+    for kind, part in SEARCHES.items():
+        cs.store(group="search", name=kind, node=part.Config)
+    cs.store(name="search_schema", node=schema_node(SearchRunConfig))
     cs.store(name="ppo_schema", node=PPORunConfig)
     cs.store(name="robustness_schema", node=RobustnessRunConfig)
     return cs

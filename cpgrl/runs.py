@@ -228,7 +228,8 @@ def load_gains(run: str | Path, which: str = "result") -> tuple[list[float], str
 
 # which schema a method's run folder was written with (cpgrl.config)
 SCHEMAS = {"cpg_actor_critic": "TrainRunConfig", "cpg_nac": "TrainRunConfig",
-           "cmaes": "CMAESRunConfig"}  # fmt: skip
+           "cmaes": "CMAESRunConfig",
+           **{f"search_{k}": "SearchRunConfig" for k in ("cmaes", "random", "ars", "pgpe", "bo")}}  # fmt: skip
 
 
 @dataclass

@@ -68,7 +68,8 @@ def test_recipe_runs(tmp_path):
     from cpgrl import checkpoint
 
     state = checkpoint.load(tmp_path / "checkpoint.pt", method="cmaes")["state"]
-    assert state["episodes"] == 6 and state["es"].countiter == 2  # two generations of 3
+    search = state["search"]
+    assert search["episodes"] == 6 and search["method"].es.countiter == 2  # two generations of 3
     with pytest.raises(checkpoint.CheckpointError, match="cmaes"):
         checkpoint.load(tmp_path / "checkpoint.pt", method="cpg_actor_critic")
     # walk.py replays the final mean on the run's own system: its metrics to the bit

@@ -15,26 +15,17 @@ until the ledger's last mark (or ``cmaes.episodes``).
 
 from __future__ import annotations
 
-import dataclasses
 import logging
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import numpy as np
-import torch
-
-from cpgrl.cpg.feedback import (
-    ActorConfig,
-    FeedbackActor,
-    FeedbackPopulation,
-    initial_gains,
-    make_actor_module,
-)
+from cpgrl.cpg.feedback import ActorConfig
 from cpgrl.cpg.network import CPGConfig
-from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
+from cpgrl.envs.virtual import VirtualEnvConfig
 from cpgrl.gait import WalkCriterion
-from cpgrl.protocol import Ledger, ProtocolConfig, ResultState, ResultTracker, controller_walk_test
+from cpgrl.protocol import ProtocolConfig
+from cpgrl.search import METRICS, SearchLoopConfig, build_search, population_returns, run_search
+from cpgrl.search.methods import CMAESMethodConfig
 from cpgrl.validation import check_float, check_int
 
 log = logging.getLogger(__name__)
@@ -75,32 +66,7 @@ class CMAESConfig:
                              f"[-{self.bound:g}, {self.bound:g}] (cmaes.bound): lower it")  # fmt: skip
 
 
-# the per-episode metrics of a run (one row per candidate; the walk test's columns on a
-# generation's last row): episodes.csv's header
-METRICS = ("episode", "return", "distance_m", "episode_length_s", *[f"a{i}" for i in range(1, 9)],
-           "eval_walks", "eval_distance_m", "eval_speed_mps", "eval_time_s", "select_fraction",
-           "result_episode", "train_sim_s", "eval_sim_s", "wall_s")  # fmt: skip
-
-
-
-def population_returns(env: VirtualBipedEnv, gains: np.ndarray) -> list[dict]:
-    """One noise-free episode of each row of ``gains`` ``(P, 8)``, side by side on ``env``
-    (a batch of ``P`` sub-envs; one compiled call per interval with the native backend):
-    return, distance and length of each (each cut at its own end)."""
-    policy = make_actor_module(FeedbackPopulation(torch.as_tensor(gains)))
-    with torch.no_grad():
-        td = env.fast_rollout(policy, env.config.max_steps, until="all")
-    if not env.batch_size:
-        td = td[None]
-    out = []
-    for i in range(len(gains)):
-        done = td["next", "done"][i, :, 0]
-        end = int(torch.nonzero(done)[0]) + 1 if done.any() else td.shape[1]
-        ep = td[i, :end]
-        out.append({"return": float(ep["next", "reward"].double().sum()),  # (any layout: the same)
-                    "distance_m": float(ep["next", "hip_pos"][-1, 0] - ep["hip_pos"][0, 0]),
-                    "episode_length_s": float(ep["next", "time"][-1])})  # fmt: skip
-    return out
+__all__ = ["CMAESConfig", "METRICS", "population_returns", "run_cmaes"]
 
 
 def run_cmaes(
@@ -114,87 +80,18 @@ def run_cmaes(
     protocol: ProtocolConfig | None = None,
 ) -> dict:
     """Minimise -return over the gains from ``actor_cfg``'s initial gains; each
-    generation's candidates are one batched rollout.
+    generation's candidates are one batched rollout: :func:`cpgrl.search.run_search`
+    with ``search=cmaes`` (no restarts) and this config's loop keys.
 
     Returns:
         ``{"walked", "episodes_to_walk", "episodes", "final_gains", "result", "settled",
-        "budget", "anytime", "history"}`` with one history row per episode (candidate).
+        "budget", "anytime", "history", "state"}`` with one history row per episode
+        (candidate); ``state``: the search's state dict (picklable, for a checkpoint).
     """
-    import cma
-
-    criterion = criterion or WalkCriterion()
-    protocol = protocol or ProtocolConfig()
-    ledger = Ledger(protocol.budgets_s())
-    track = ResultState()
-    tracker = ResultTracker(protocol, criterion, env_cfg, cpg_cfg, cfg.result_every,
-                            cfg.settle_after, batch=1)  # fmt: skip
-    current = lambda: tracker.current(track)  # noqa: E731
-    actor = FeedbackActor(actor_cfg)
-    x0 = initial_gains(actor_cfg).double().numpy()
-    opts = {"seed": seed + 1, "bounds": [-cfg.bound, cfg.bound], "verbose": -9}
-    if cfg.popsize is not None:
-        opts["popsize"] = cfg.popsize
-    es = cma.CMAEvolutionStrategy(x0, cfg.sigma0, opts)
-    env = VirtualBipedEnv(dataclasses.replace(env_cfg, init_noise=0.0), cpg_cfg,
-                          batch_size=(es.popsize,), seed=seed)  # fmt: skip
-    history, first_walk, first_walk_gains, n = [], None, None, 0
-
-    def stop() -> bool:
-        return (n >= cfg.episodes or ledger.exhausted
-                or (cfg.stop_on_walk and first_walk is not None)
-                or (cfg.stop_when_settled and track.settled is not None))  # fmt: skip
-
-    while not stop():
-        cands = es.ask()
-        t0 = time.perf_counter()
-        results = population_returns(env, np.asarray(cands))
-        wall = (time.perf_counter() - t0) / len(cands)
-        fits = []
-        for x, info in zip(cands, results):
-            if n >= cfg.episodes or ledger.exhausted:
-                break
-            ledger.spend("train", info["episode_length_s"], current, episodes=1)
-            fits.append(-info["return"])
-            row = {"episode": n, **info, "wall_s": wall,
-                   **{f"a{i + 1}": float(g) for i, g in enumerate(x)}}  # fmt: skip
-            history.append(row)
-            n += 1
-            if progress is not None:
-                progress(row)
-        if len(fits) < len(cands):
-            break
-        t0 = time.perf_counter()
-        es.tell(cands, fits)
-        with torch.no_grad():  # the mean, in the same box as the candidates and the actor
-            actor.gains.copy_(
-                torch.as_tensor(np.clip(es.mean, -cfg.bound, cfg.bound), dtype=torch.float32)
-            )
-        if ledger.exhausted:  # the budget's last mark is reached: nothing more is spent
-            break
-        ev, _ = controller_walk_test(env_cfg, cpg_cfg, actor, criterion, protocol)
-        ledger.spend("eval", ev["sim_s"], current)
-        last = history[-1]
-        last.update(eval_walks=ev["walks"], eval_distance_m=ev["distance_m"],
-                    eval_speed_mps=ev["mean_speed_mps"], eval_time_s=ev["time_survived_s"])  # fmt: skip
-        first = ev["walks"] and first_walk is None
-        if first:
-            first_walk = n
-            first_walk_gains = [float(g) for g in actor.gains.detach()]
-        tracker.track(track, actor, ev, first, n - 1, last, ledger)
-        last.update(train_sim_s=ledger.train_s, eval_sim_s=ledger.eval_s)
-        last["wall_s"] += time.perf_counter() - t0
-    ledger.finish(current)
-    res = tracker.current(track)
-    return {
-        "walked": first_walk is not None,
-        "episodes_to_walk": first_walk,
-        "episodes": n,
-        "first_walk_gains": first_walk_gains,
-        "final_gains": [float(g) for g in np.clip(es.mean, -cfg.bound, cfg.bound)],
-        "result": None if res is None else {**res, "selection": track.result["evaluation"]},
-        "settled": track.settled,
-        "budget": ledger.summary(),
-        "anytime": ledger.anytime,
-        "history": history,
-        "state": {"es": es, "episodes": n, "first_walk": first_walk},  # picklable, for a checkpoint
-    }
+    loop = SearchLoopConfig(episodes=cfg.episodes, bound=cfg.bound, stop_on_walk=cfg.stop_on_walk,
+                            result_every=cfg.result_every, settle_after=cfg.settle_after,
+                            stop_when_settled=cfg.stop_when_settled)  # fmt: skip
+    method = CMAESMethodConfig(sigma0=cfg.sigma0, popsize=cfg.popsize)
+    state = build_search(method, actor_cfg, loop, seed, protocol)
+    out = run_search(state, env_cfg, cpg_cfg, loop, seed, criterion, protocol, progress)
+    return {**out, "state": state.state_dict()}

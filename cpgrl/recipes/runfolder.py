@@ -43,9 +43,11 @@ RUN_FILES = ("config.yaml", "episodes.csv", "checkpoint.pt", "checkpoint.prev.pt
 # the recipe whose run a folder holds, by the schema it was composed with; and for a
 # folder written before the ``.recipe`` marker, by a top-level key only that schema has
 RECIPES = {"TrainRunConfig": "train.py", "CMAESRunConfig": "train_cmaes.py",
+           "SearchRunConfig": "train_search.py",
            "PPORunConfig": "train_ppo.py", "WalkRunConfig": "walk.py",
            "RobustnessRunConfig": "robustness.py"}  # fmt: skip
 _RECIPE_KEYS = {"algo": "train.py", "cmaes": "train_cmaes.py", "ppo": "train_ppo.py",
+                "loop": "train_search.py",
                 "battery": "robustness.py", "duration_s": "walk.py"}  # fmt: skip
 
 
