@@ -7,7 +7,7 @@
     python experiments/train_search.py resume=true hydra.run.dir=outputs/search/<run>
 
 Run folder: config.yaml, invocations.jsonl, episodes.csv (one row per candidate
-episode; the walk test's columns on a generation's last row; rewritten at each
+episode; the walk test's columns on a generation's last row; appended at each
 checkpoint), checkpoint.pt (every ``loop.checkpoint_every`` generations: the method
 with its library state and generators, numpy's generator, the ledger, the result so
 far; ``resume=true`` continues exactly), summary.json (the budget and the result at each
@@ -18,11 +18,8 @@ of the tracked result, the first walking center and the final center). Only
 
 from __future__ import annotations
 
-import csv
-import io
 import logging
 import time
-from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig
@@ -33,6 +30,7 @@ from cpgrl.cpg.feedback import ActorConfig, FeedbackActor
 from cpgrl.evaluate import evaluate_controller
 from cpgrl.evaluate import summary as eval_summary
 from cpgrl.recipes.runfolder import (
+    EpisodesFile,
     Progress,
     RunDone,
     RunError,
@@ -46,7 +44,6 @@ from cpgrl.recipes.runfolder import (
     set_threads,
     start_run,
     to_yaml,
-    write_atomic,
 )
 from cpgrl.recipes.walk import run_walk
 from cpgrl.search import METRICS, build_search, run_search
@@ -60,14 +57,6 @@ METHOD = "search"
 def method_name(cfg: SearchRunConfig) -> str:
     """The method a run reports (``summary.json``): ``search_<kind>``."""
     return f"search_{cfg.search.kind}"
-
-
-def write_episodes(path: Path, history: list[dict]) -> None:
-    buf = io.StringIO(newline="")
-    w = csv.DictWriter(buf, fieldnames=METRICS)
-    w.writeheader()
-    w.writerows(history)
-    write_atomic(path, buf.getvalue())
 
 
 @hydra.main(version_base="1.3", config_path="pkg://cpgrl.conf", config_name="search")
@@ -98,8 +87,15 @@ def run(dcfg: DictConfig) -> None:
     record_invocation(out, resume=bool(dcfg.resume), from_episode=state.episodes,
                       changed=changed)  # fmt: skip
 
+    # the rows up to the checkpoint are final (their walk-test columns filled): they are
+    # appended there, the file rewritten from the checkpoint's history at a resume
+    episodes = EpisodesFile(out / "episodes.csv", METRICS, state.history)
+    written = [len(state.history)]
+
     def save(s) -> None:
-        write_episodes(out / "episodes.csv", s.history)
+        for row in s.history[written[0]:]:
+            episodes.write(row)
+        written[0] = len(s.history)
         checkpoint.save(ckpt, METHOD, cfg_yaml, s.state_dict(),
                         before_replace=lambda: fault_point("checkpoint_write"))  # fmt: skip
         fault_point("generation")
@@ -114,6 +110,7 @@ def run(dcfg: DictConfig) -> None:
     result = run_search(state, cfg.env, cfg.cpg, cfg.loop, cfg.seed, cfg.criterion, cfg.protocol,
                         progress, save)  # fmt: skip
     bar.close()
+    episodes.close()
 
     # --- evaluate and save: the result, the first walking center and the final one
     res = result["result"]

@@ -85,14 +85,16 @@ def population_returns(env: VirtualBipedEnv, gains: np.ndarray) -> list[dict]:
         td = env.fast_rollout(policy, env.config.max_steps, until="all")
     if not env.batch_size:
         td = td[None]
+    nxt = td["next"]
+    done = nxt["done"][..., 0]
+    reward = nxt["reward"][..., 0].double()
+    hip_x, hip_x0, time_s = nxt["hip_pos"][..., 0], td["hip_pos"][:, 0, 0], nxt["time"][..., 0]
     out = []
     for i in range(len(gains)):
-        done = td["next", "done"][i, :, 0]
-        end = int(torch.nonzero(done)[0]) + 1 if done.any() else td.shape[1]
-        ep = td[i, :end]
-        out.append({"return": float(ep["next", "reward"].double().sum()),  # (any layout: the same)
-                    "distance_m": float(ep["next", "hip_pos"][-1, 0] - ep["hip_pos"][0, 0]),
-                    "episode_length_s": float(ep["next", "time"][-1])})  # fmt: skip
+        end = int(torch.nonzero(done[i])[0]) + 1 if done[i].any() else td.shape[1]
+        out.append({"return": float(reward[i, :end].sum()),  # each episode cut at its own end
+                    "distance_m": float(hip_x[i, end - 1] - hip_x0[i]),
+                    "episode_length_s": float(time_s[i, end - 1])})  # fmt: skip
     return out
 
 
