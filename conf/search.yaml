@@ -33,7 +33,7 @@ hydra:
 
       ${hydra.help.footer}
   run:
-    dir: outputs/search/${hydra:runtime.choices.search}/${now:%Y-%m-%d_%H-%M-%S}_seed${seed}
+    dir: outputs/search/${search.kind}/${now:%Y-%m-%d_%H-%M-%S}_seed${seed}
   sweep:
     dir: multirun/search/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra:runtime.choices.search}_seed${seed}
+    subdir: ${search.kind}_seed${seed}

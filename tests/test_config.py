@@ -154,7 +154,7 @@ def test_ppo_torque_refuses_the_virtual_control_interval():
                         ppo=PPOConfig(env="virtual")).env.n_substeps == 10  # fmt: skip
 
 
-@pytest.mark.parametrize("recipe", ["train", "walk", "cmaes", "ppo", "robustness"])
+@pytest.mark.parametrize("recipe", ["train", "walk", "cmaes", "search", "ppo", "robustness"])
 def test_every_recipe_shares_the_run_folder_settings(recipe):
     """conf/run_folder/default.yaml, in every recipe's defaults once (it was copied into five
     files): the job stays in the caller's directory and Hydra writes no .hydra/ copy of
@@ -167,3 +167,17 @@ def test_every_recipe_shares_the_run_folder_settings(recipe):
         cfg = compose(recipe, return_hydra_config=True)
     assert cfg.hydra.output_subdir is None and cfg.hydra.job.chdir is False
     assert cfg.hydra.run.dir.startswith(f"outputs/{recipe}/")
+
+
+@pytest.mark.parametrize("kind", ["cmaes", "random", "ars", "pgpe", "bo"])
+def test_every_search_composes_with_its_own_keys(kind):
+    """search=<kind> types to that method's config (its keys only: another method's key
+    is refused by name); the screen and benchmark experiments compose with each."""
+    from cpgrl.search import SEARCHES
+
+    for extra in ([], ["experiment=screen_search"], ["experiment=benchmark_search"]):
+        cfg = config.to_dataclass(load("search", [f"search={kind}", *extra]))
+        assert isinstance(cfg.search, SEARCHES[kind].Config) and cfg.env.backend == "native"
+    foreign = "search.directions=3" if kind != "ars" else "search.sigma0=1"
+    with pytest.raises((ConfigCompositionException, ValueError)):
+        config.to_dataclass(load("search", [f"search={kind}", foreign]))
