@@ -47,12 +47,16 @@ def _needs_stats():
 
 # ---------------------------------------------------------------- one run
 def report_run(run: str | Path, protocol: ProtocolConfig | None = None,
-               criterion: WalkCriterion | None = None, backend: str | None = None) -> dict:  # fmt: skip
+               criterion: WalkCriterion | None = None, backend: str | None = None,
+               trial_set: str = "report") -> dict:  # fmt: skip
     """The report set on each budget mark's result of the run folder ``run`` (its own
     world: env and CPG config; ``backend`` overrides its physics backend). Writes and
     returns ``report.json``: ``{"run", "method", "variant", "seed", "backend",
     "protocol", "criterion", "budget", "marks": [...]}``, each mark with the ledger's
-    row and the report's numbers (``walks``, ``fraction``, ``robust``, ...)."""
+    row and the report's numbers (``walks``, ``fraction``, ``robust``, ...).
+
+    ``trial_set="selection"``: the selection set instead (``selection.json``), what a
+    tuning screen judges by: the protocol keeps the report set for the tables."""
     import cpgrl.config
     from cpgrl import runs
     from cpgrl.cpg.feedback import ActorConfig, FeedbackActor, make_actor_module
@@ -69,9 +73,13 @@ def report_run(run: str | Path, protocol: ProtocolConfig | None = None,
     saved = runs.run_config(run, getattr(cpgrl.config, runs.SCHEMAS[method]))
     check_run_protocol(run, saved.protocol, protocol)
     env = saved.env if backend is None else dataclasses.replace(saved.env, backend=backend)
+    if trial_set not in ("report", "selection"):
+        raise ValueError(f"trial_set must be 'report' or 'selection', got {trial_set!r}")
     key = {"protocol": dataclasses.asdict(protocol), "criterion": dataclasses.asdict(criterion),
            "backend": env.backend, "anytime": summary["anytime"]}  # fmt: skip
-    path = run / REPORT_FILE
+    if trial_set != "report":
+        key["trial_set"] = trial_set
+    path = run / (REPORT_FILE if trial_set == "report" else f"{trial_set}.json")
     if path.is_file():
         try:
             old = json.loads(path.read_text())
@@ -89,7 +97,7 @@ def report_run(run: str | Path, protocol: ProtocolConfig | None = None,
             tag = json.dumps([c["gains"], c["w_act"]])
             if tag not in cache:
                 actor = FeedbackActor(ActorConfig(gains=c["gains"], w_act=c["w_act"]))
-                r = run_trials(make_env, make_actor_module(actor), protocol, criterion, "report")
+                r = run_trials(make_env, make_actor_module(actor), protocol, criterion, trial_set)
                 cache[tag] = {k: v for k, v in r.items() if k != "per_trial"} | {
                     "failed": [t for t in r["per_trial"] if not t["passed"]]}
             rep = cache[tag]

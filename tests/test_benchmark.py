@@ -95,6 +95,14 @@ def test_report_of_a_run_is_the_protocol_on_its_recorded_results(tmp_path):
     assert last["report"]["trials"] == 1 + 2 and last["robust"] == direct["robust"]
     stamp = (run / "report.json").stat().st_mtime_ns
     assert report_run(run, small, crit) == rep and (run / "report.json").stat().st_mtime_ns == stamp
+    # a tuning screen's judging: the selection set (its own file), as the protocol gives it
+    sel = report_run(run, small, crit, trial_set="selection")
+    on_sel = controller_trials(VirtualEnvConfig(backend="native", episode_s=1.5), CPGConfig(),
+                               FeedbackActor(ActorConfig(gains=summary["anytime"][-1]["controller"]["gains"])),
+                               small, crit, "selection")  # fmt: skip
+    assert sel["marks"][-1]["report"]["set"] == "selection" and (run / "selection.json").is_file()
+    assert sel["marks"][-1]["fraction"] == on_sel["fraction"]
+    assert report_run(run, small, crit) == rep  # the report's own file untouched
     other = report_run(run, ProtocolConfig(**{**small.__dict__, "robust_fraction": 0.1}), crit)
     assert other["key"]["protocol"]["robust_fraction"] == 0.1
     from cpgrl.runs import RunFolderError

@@ -35,8 +35,10 @@ from cpgrl.recipes.runfolder import dumps
 from cpgrl.recipes.summarize import runs_in
 
 
-def taga_row(protocol: ProtocolConfig, criterion: WalkCriterion, backend: str) -> dict:
-    """The report set on Taga's hand-tuned gains (the reference row; no budget)."""
+def taga_row(protocol: ProtocolConfig, criterion: WalkCriterion, backend: str,
+             trial_set: str = "report") -> dict:  # fmt: skip
+    """The report set (or ``trial_set``) on Taga's hand-tuned gains (the reference row; no
+    budget)."""
     from cpgrl.cpg.feedback import ActorConfig, FeedbackActor
     from cpgrl.cpg.network import CPGConfig
     from cpgrl.envs.virtual import VirtualEnvConfig
@@ -44,7 +46,7 @@ def taga_row(protocol: ProtocolConfig, criterion: WalkCriterion, backend: str) -
 
     env = dataclasses.replace(VirtualEnvConfig(), backend=backend)
     r = controller_trials(env, CPGConfig(), FeedbackActor(ActorConfig(preset="taga")), protocol,
-                          criterion, "report")  # fmt: skip
+                          criterion, trial_set)  # fmt: skip
     return {k: v for k, v in r.items() if k != "per_trial"}
 
 
@@ -53,13 +55,14 @@ def _s(x) -> str:
 
 
 def table(methods: dict[str, list[Path]], baseline: str | None = None, backend: str | None = None,
-          protocol: ProtocolConfig | None = None) -> dict:  # fmt: skip
+          protocol: ProtocolConfig | None = None, trial_set: str = "report") -> dict:  # fmt: skip
     protocol = protocol or ProtocolConfig()
     criterion = WalkCriterion()
     marks = protocol.budgets_s()
     rows, budgets = {}, {}
     for name, folders in methods.items():
-        reports = [report_run(run, protocol, criterion, backend) for f in folders for run in runs_in(f)]
+        reports = [report_run(run, protocol, criterion, backend, trial_set)
+                   for f in folders for run in runs_in(f)]  # fmt: skip
         if not reports:
             raise SystemExit(f"--method {name}: no run folders under {[str(f) for f in folders]}")
         b = [budget_to_robust(r) for r in reports]
@@ -87,7 +90,7 @@ def table(methods: dict[str, list[Path]], baseline: str | None = None, backend: 
                                          versus(budgets[name], budgets[baseline], marks))  # fmt: skip
     be = backend or (rows[next(iter(rows))]["backends"][0])
     return {"protocol": dataclasses.asdict(protocol), "criterion": dataclasses.asdict(criterion),
-            "baseline": baseline, "methods": rows, "taga": taga_row(protocol, criterion, be),
+            "baseline": baseline, "methods": rows, "taga": taga_row(protocol, criterion, be, trial_set),
             "backend": be}  # fmt: skip
 
 
@@ -120,7 +123,10 @@ def markdown(res: dict) -> str:
             f"[{_s(lo)}, {_s(hi)}] | {ratio} | {p} | {r['train_sim_s_median']:,.0f} / "
             f"{r['eval_sim_s_median']:,.0f} / {r['total_sim_s_median']:,.0f} |")  # fmt: skip
     t = res["taga"]
-    lines.append(f"\nReference: Taga's hand-tuned gains pass {t['passed']}/{t['trials']} report "
+    if res.get("trial_set", "report") != "report":
+        lines.insert(0, f"Judged on the {res['trial_set']} set (a tuning screen), not the report "
+                        "set.\n")  # fmt: skip
+    lines.append(f"\nReference: Taga's hand-tuned gains pass {t['passed']}/{t['trials']} {t['set']} "
                  f"trials ({t['fraction']:.2f}; robust: {t['robust']}); the largest push survived "
                  f"at every phase: +{t['largest_push_every_phase_forward_ns']:g} / "
                  f"-{t['largest_push_every_phase_backward_ns']:g} N s. Backend: {res['backend']}. "
@@ -161,13 +167,17 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--baseline", default=None)
     p.add_argument("--backend", default=None, choices=("native", "bullet"))
     p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--trial-set", default="report", choices=("report", "selection"),
+                   help="selection: judge each mark's result on the selection set (a tuning "
+                        "screen's table; the report set is for the benchmark's tables only)")  # fmt: skip
     a = p.parse_args(argv)
     methods = {}
     for spec in a.method:
         if len(spec) < 2:
             p.error(f"--method {spec[0]}: give the method's run folders after its name")
         methods[spec[0]] = [Path(f) for f in spec[1:]]
-    res = table(methods, a.baseline, a.backend)
+    res = table(methods, a.baseline, a.backend, trial_set=a.trial_set)
+    res["trial_set"] = a.trial_set
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / "benchmark.md").write_text(markdown(res))
     (a.out / "benchmark.json").write_text(json.dumps(res, indent=1))
