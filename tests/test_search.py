@@ -142,6 +142,7 @@ def _recipe(out, *extra, env=None):
                           env={**os.environ, **(env or {})})  # fmt: skip
 
 
+@pytest.mark.slow  # three recipe processes (about 30 s); the resume itself is checked above
 def test_the_recipe_killed_and_resumed_is_the_uninterrupted_run(tmp_path):
     """``train_search.py``: SIGKILL after its second checkpoint (the ``generation`` fault
     point), then ``resume=true``: episodes.csv and summary.json as the run never killed
