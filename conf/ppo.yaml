@@ -29,7 +29,7 @@ hydra:
       env (virtual), cpg (taga), actor (random_small, taga, zero), logger (none, csv, tensorboard, wandb, mlflow), sweep (local_parallel, seeds5, slurm)
 
       == Main keys ==
-      ppo.env=torque|virtual|cpg; ppo.frames; env.reward.preset=paper|locomotion; resume=true
+      ppo.env=torque|virtual|cpg; ppo.frames; env.reward.preset=paper|locomotion|walker; env.thigh_limit; resume=true
 
       == Config ==
       Override anything in the config (foo.bar=value)

@@ -108,7 +108,7 @@ def test_world_options_compose():
 
 @pytest.mark.parametrize("override,choices", [
     ("env.backend=nativ", "[bullet, native]"),
-    ("env.reward.preset=gym", "[paper, locomotion]"),
+    ("env.reward.preset=gym", "[paper, locomotion, walker]"),
     ("env.terrain.kind=hills", "[flat, slope, steps, uneven]"),
     ("logger.backend=neptune", "[none, csv, tensorboard, wandb, mlflow]"),
 ])  # fmt: skip

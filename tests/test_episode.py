@@ -168,6 +168,8 @@ def test_the_compiled_path_declines_what_it_does_not_cover():
         (VirtualEnvConfig(backend="bullet", episode_s=0.3), make_actor_module(FeedbackActor(TAGA))),
         (VirtualEnvConfig(backend="native", episode_s=0.3, reward={"preset": "locomotion"}),
          make_actor_module(FeedbackActor(TAGA))),
+        (VirtualEnvConfig(backend="native", episode_s=0.3, thigh_limit=1.5),
+         make_actor_module(FeedbackActor(TAGA))),
         (VirtualEnvConfig(backend="native", episode_s=0.3),
          TensorDictModule(lambda s, y: torch.zeros(12), in_keys=["sensors", ("cpg", "y")],
                           out_keys=["action"])),

@@ -34,6 +34,23 @@ def test_locomotion_terms_by_hand():
     np.testing.assert_allclose(t["reward_ctrl"], [-1e-3 * 0.25, -1e-3 * (0.25 + 1.0)])
 
 
+def test_walker_terms_by_hand():
+    """The locomotion form with the forward speed clipped to +-forward_cap: a 5.75 m/s
+    hop is paid 1.5, a walk at 1.3 its speed, a fall backwards at -4 m/s -1.5."""
+    cfg = RewardConfig(preset="walker")
+    lim = np.array([400.0, 400.0, 150.0, 150.0, 600.0, 600.0])
+    t = rewards.terms(cfg, np.ones(3), np.zeros((3, 2)), np.array([5.75, 1.3, -4.0]),
+                      np.zeros((3, 6)), lim, np.array([True, True, False]))  # fmt: skip
+    assert list(t) == ["reward_forward", "reward_alive", "reward_ctrl"]
+    np.testing.assert_allclose(t["reward_forward"], [1.5, 1.3, -1.5])
+    np.testing.assert_allclose(t["reward_alive"], [1.0, 1.0, 0.0])
+    t = rewards.terms(RewardConfig(preset="walker", forward_cap=float("inf")), np.ones(1),
+                      np.zeros((1, 2)), np.array([5.75]), np.zeros((1, 6)), lim, np.ones(1, bool))  # fmt: skip
+    np.testing.assert_allclose(t["reward_forward"], [5.75])
+    with pytest.raises(ValueError, match="env.reward.forward_cap"):
+        RewardConfig(preset="walker", forward_cap=0.0)
+
+
 def test_unknown_preset_is_refused():
     with pytest.raises(ValueError, match="env.reward.preset"):
         RewardConfig(preset="dense")

@@ -37,7 +37,7 @@ MDP (one RL step = ``n_substeps`` physics steps of ``physics.dt``, the action he
 * **Start state**: the spec's reference initial condition (section 5), plus optional
   Gaussian noise of ``init_noise`` rad on the four angles, drawn from the env's generator.
 * **Episode end**: ``terminated`` when the hip falls below ``fall_height`` above the
-  ground (a fall) or the state becomes non-finite or absurdly large (a blow-up: the last
+  ground or a thigh passes ``thigh_limit`` from vertical (a fall) or the state becomes non-finite or absurdly large (a blow-up: the last
   finite observation is returned, never a NaN); ``truncated`` at ``episode_s`` of
   simulated time.
 * **World**: ``env.terrain`` (flat, a slope, steps, uneven ground) and
@@ -87,6 +87,9 @@ class BipedEnvConfig:
             ``n_substeps * physics.dt``).
         episode_s: time limit of an episode (s); 5 s in the paper.
         fall_height: the hip below this height above the ground (m) is a fall.
+        thigh_limit: a thigh beyond this angle from vertical (rad) is a fall too, as
+            gymnasium's Walker2d bounds its torso angle (``inf``: off, the paper's rule;
+            the walk test's own thigh bound is pi/2).
         init_noise: standard deviation (rad) of Gaussian noise on the initial angles.
         torque_limits: bound of each action entry (N m), Tr1..Tr6.
         blowup_velocity: a velocity (m/s or rad/s) beyond this magnitude, or a non-finite
@@ -103,6 +106,7 @@ class BipedEnvConfig:
     n_substeps: int = 5
     episode_s: float = 5.0
     fall_height: float = 0.7
+    thigh_limit: float = math.inf
     init_noise: float = 0.0
     torque_limits: list[float] = field(
         default_factory=lambda: [400.0, 400.0, 150.0, 150.0, 600.0, 600.0]
@@ -122,6 +126,7 @@ class BipedEnvConfig:
         check_float("env.episode_s", self.episode_s, 0.0, lo_open=True)
         start_z = body.START_HIP_HEIGHT
         check_float("env.fall_height", self.fall_height, hi=start_z, hi_open=True)
+        check_float("env.thigh_limit", self.thigh_limit, 0.0, lo_open=True, allow_inf=True)
         check_float("env.init_noise", self.init_noise, 0.0, 1.0)
         if len(self.torque_limits) != 6:
             raise ValueError(f"env.torque_limits needs 6 entries, got {len(self.torque_limits)}")
@@ -140,6 +145,16 @@ class BipedEnvConfig:
     def max_steps(self) -> int:
         """RL steps in a full episode."""
         return int(math.ceil(self.episode_s / self.control_dt - 1e-9))
+
+
+def fallen(hip_height, theta, fall_height: float, thigh_limit: float = math.inf):
+    """The env's fall rule on arrays (batched over leading dimensions): the hip below
+    ``fall_height`` above the ground, or a thigh (``theta[..., :2]``, from vertical)
+    beyond ``thigh_limit``."""
+    fall = hip_height < fall_height
+    if math.isfinite(thigh_limit):
+        fall = fall | (np.abs(theta[..., :2]) > thigh_limit).any(-1)
+    return fall
 
 
 _FLAG_KEYS = ("fall", "nonfinite", "terminated", "truncated", "done")
@@ -386,7 +401,7 @@ class TagaBipedEnv(EnvBase):
         # --- the MDP, from the seam's named accessors
         ph = self.physics
         hip_height = ph.hip_height
-        fall = (hip_height < c.fall_height) & ~blown
+        fall = fallen(hip_height, ph.theta, c.fall_height, c.thigh_limit) & ~blown
         lim = self._bounds[2][0]
         terms = rewards.terms(c.reward, hip_height, ph.foot_height, ph.hip_vel[:, 0], action,
                               lim, ~fall)  # fmt: skip

@@ -14,7 +14,8 @@ fall and blow-up checks and the output buffers (:func:`cpgrl.envs.kernels.pack_o
 equal to the bit (``tests/test_episode.py``).
 
 It applies when (:func:`plan`) the env runs the native backend with the paper's reward
-and the policy is one of the CPG feedback actors the library builds
+and no thigh limit (``env.thigh_limit=inf``), and the policy is one of the CPG feedback
+actors the library builds
 (``make_actor_module`` of a :class:`~cpgrl.cpg.feedback.FeedbackActor` without ``W_act``
 or of a :class:`~cpgrl.cpg.feedback.FeedbackPopulation`, or the learner's
 ``exploration_policy``); anything else (a custom policy, a learned ``W_act``, PyBullet)
@@ -34,6 +35,7 @@ CPU, at every batch size; ``tests/test_episode.py`` checks it first).
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -310,7 +312,9 @@ def plan(env, policy) -> Plan | None:
     from cpgrl.cpg import matsuoka
     from cpgrl.cpg.feedback import FeedbackActor, FeedbackPopulation
 
-    if not isinstance(env.physics, NativePhysics) or env.config.reward.preset != "paper":
+    c = env.config
+    native = isinstance(env.physics, NativePhysics)
+    if not native or c.reward.preset != "paper" or math.isfinite(c.thigh_limit):
         return None
     if type(policy) is not TensorDictModule or list(policy.in_keys) != ["sensors", ("cpg", "y")]:
         return None

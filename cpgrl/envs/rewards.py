@@ -13,6 +13,13 @@ terms. Two presets (``env.reward``):
     r = w_f dx_hip/dt + healthy - w_c |a / a_max|^2        (forward, alive, control)
 
 with the action ``a`` scaled by its bounds (the walker's actions lie in [-1, 1]).
+
+``"walker"``: the locomotion form with the forward speed clipped to ``+-forward_cap``
+(m/s), so that going faster than a walk pays nothing more (uncapped, a one-legged hop
+at 5.75 m/s is worth about three walks, and a dive's burst of speed pays before it
+falls). Pair it with the env's posture termination (``env.thigh_limit``, a higher
+``env.fall_height``): ``cpgrl.objective`` measures which behaviour each reward ranks
+first (``docs/ppo.md``).
 Heights are above the ground under the point (``cpgrl.envs.body.BODY_OUTPUTS``).
 """
 
@@ -27,6 +34,7 @@ from cpgrl.validation import check_choice, check_float, choice_enum
 PRESETS = {
     "paper": ("reward_height", "reward_speed"),
     "locomotion": ("reward_forward", "reward_alive", "reward_ctrl"),
+    "walker": ("reward_forward", "reward_alive", "reward_ctrl"),
 }
 
 RewardPreset = choice_enum("RewardPreset", PRESETS)
@@ -37,10 +45,12 @@ class RewardConfig:
     """Which reward, and its weights.
 
     Args:
-        preset: ``"paper"`` or ``"locomotion"``.
+        preset: ``"paper"``, ``"locomotion"`` or ``"walker"``.
         height_weight, speed_weight: the paper's weights (0.5 and 0.02).
-        forward_weight, healthy_reward, ctrl_weight: the locomotion preset's (1.0, 1.0
-            and 1e-3, Walker2d-v5's defaults).
+        forward_weight, healthy_reward, ctrl_weight: the locomotion and walker presets'
+            (1.0, 1.0 and 1e-3, Walker2d-v5's defaults).
+        forward_cap: the walker preset's bound on the rewarded speed (m/s; Taga's gait
+            walks at 1.32 m/s on average, peaking at 1.73).
     """
 
     preset: RewardPreset = RewardPreset.paper
@@ -49,12 +59,14 @@ class RewardConfig:
     forward_weight: float = 1.0
     healthy_reward: float = 1.0
     ctrl_weight: float = 1e-3
+    forward_cap: float = 1.5
 
     def __post_init__(self):
         check_choice("env.reward.preset", self.preset, tuple(PRESETS))
         for name in ("height_weight", "speed_weight", "forward_weight", "healthy_reward",
                      "ctrl_weight"):  # fmt: skip
             check_float(f"env.reward.{name}", getattr(self, name))
+        check_float("env.reward.forward_cap", self.forward_cap, 0.0, lo_open=True, allow_inf=True)
 
     @property
     def terms(self) -> tuple[str, ...]:
@@ -79,9 +91,10 @@ def speed_term(hip_dx, weight: float = 0.02, limit: float = 1.0):
     return weight * _clip(hip_dx, -limit, limit)
 
 
-def forward_term(hip_dx, weight: float = 1.0):
-    """``weight * dx_hip/dt`` (m/s, weighted; unclipped, as the walker tasks)."""
-    return weight * hip_dx
+def forward_term(hip_dx, weight: float = 1.0, cap: float | None = None):
+    """``weight * dx_hip/dt`` (m/s, weighted; unclipped as the walker tasks, or clipped
+    to ``+-cap``)."""
+    return weight * (hip_dx if cap is None else _clip(hip_dx, -cap, cap))
 
 
 def ctrl_term(action, action_max, weight: float = 1e-3):
@@ -105,8 +118,9 @@ def terms(config: RewardConfig, hip_height, foot_height, hip_dx, action, action_
             ),  # fmt: skip
             "reward_speed": speed_term(hip_dx, weight=config.speed_weight),
         }
+    cap = config.forward_cap if config.preset == "walker" else None
     return {
-        "reward_forward": forward_term(hip_dx, weight=config.forward_weight),
+        "reward_forward": forward_term(hip_dx, weight=config.forward_weight, cap=cap),
         "reward_alive": config.healthy_reward * healthy,
         "reward_ctrl": ctrl_term(action, action_max, weight=config.ctrl_weight),
     }
