@@ -15,10 +15,12 @@ import pytest
 import torch
 
 from cpgrl.baselines.ppo import (
+    DIAGNOSTICS,
     MirroredNormal,
     PPOConfig,
     build,
     env_config,
+    episode_returns,
     frames_per_batch,
     run_ppo,
 )
@@ -93,11 +95,52 @@ def test_frames_and_episodes_are_counted_per_slot():
     assert [h["frames"] for h in out["history"]] == [60, 120]
     assert [h["episodes"] for h in out["history"]] == [3, 6]
     assert all("eval_walks" in h for h in out["history"])  # a walk test every 60 frames
+    for h in out["history"]:  # the diagnostics, finite; one episode per slot: the same return
+        assert all(math.isfinite(h[k]) for k in DIAGNOSTICS) and h["sigma"] > 0
+        assert h["return_per_episode"] == pytest.approx(h["mean_episode_return"], rel=1e-5)
     assert out["history"][1]["wall_s"] > out["history"][0]["wall_s"] > 0
     # a run whose budget is spent (resumed after a failure in its final evaluation)
     # trains no further batch
     again = run_ppo(state, NATIVE, CPGConfig(), cfg, CRIT)
     assert again["frames"] == 120 and len(again["history"]) == 2
+
+
+def test_episode_returns_split_each_slot_at_its_dones():
+    r = torch.tensor([[1.0, 2.0, 3.0, 4.0], [1.0, 1.0, 1.0, 1.0]])
+    d = torch.tensor([[False, True, False, True], [False, False, False, False]])
+    assert episode_returns(r, d).tolist() == [3.0, 7.0]  # the unfinished slot counts no episode
+
+
+def test_horizons_set_the_discounts_and_refuse_a_second_setting():
+    assert PPOConfig().discounts(0.005) == (0.99, 0.95)
+    g, lam = PPOConfig(horizon_s=2.0, gae_horizon_s=0.5).discounts(0.005)
+    assert g == pytest.approx(0.9975) and lam == pytest.approx(0.99)
+    with pytest.raises(ValueError, match="ppo.horizon_s replaces ppo.gamma"):
+        PPOConfig(horizon_s=2.0, gamma=0.995)
+    with pytest.raises(ValueError, match="must exceed the control interval"):
+        PPOConfig(horizon_s=0.004).discounts(0.005)
+
+
+def test_the_policy_has_its_own_step_and_an_orthogonal_start():
+    """``actor_lr``: the policy's group steps at its own rate (and anneals from it);
+    ``orthogonal_init``: every hidden layer's rows orthonormal times sqrt 2, the mean
+    head's times 0.01, so the initial mean torques are small."""
+    cfg = PPOConfig(env="torque", num_envs=2, actor_lr=0.03, separate_clip=True,
+                    orthogonal_init=True)  # fmt: skip
+    state = build(NATIVE, CPGConfig(), cfg, seed=0)
+    assert [g["lr"] for g in state.optim.param_groups] == [0.03, cfg.lr]
+    layers = [m for m in state.actor.modules() if isinstance(m, torch.nn.Linear)]
+    for k, layer in enumerate(layers):
+        w = layer.weight.detach().double()
+        gain = 0.01 if k == len(layers) - 1 else math.sqrt(2)
+        rows_ = min(w.shape)
+        gram = w @ w.T if w.shape[0] <= w.shape[1] else w.T @ w
+        torch.testing.assert_close(gram, gain**2 * torch.eye(rows_, dtype=torch.float64), atol=1e-5,
+                                   rtol=0)  # float32 weights
+        assert not layer.bias.any()
+    td = state.env.reset()
+    state.actor(td)
+    assert td["loc"].abs().max() < 0.05  # of the +-1 pre-tanh range
 
 
 def test_the_walk_test_interval_defaults_per_kind_in_simulated_time():
@@ -144,6 +187,7 @@ def test_a_killed_run_resumes_to_the_uninterrupted_one(tmp_path, kind):
     a, b = (json.loads((tmp_path / d / "summary.json").read_text()) for d in ("run", "ref"))
     for key in ("frames", "episodes", "final", "final_gains", "first_walk"):
         assert a[key] == b[key], key
+    assert (tmp_path / "run" / "ppo_curves.png").stat().st_size > 0  # the diagnostics' figure
     # walk.py replays the saved final policy on the run's env: its metrics to the bit
     replay = subprocess.run([sys.executable, str(ROOT / "experiments" / "walk.py"),
                              f"from_run={tmp_path / 'ref'}", "controller=final", "video.enabled=false",

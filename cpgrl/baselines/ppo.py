@@ -72,9 +72,23 @@ class PPOConfig:
     episodes: an episode budget as well (whichever is reached first; None: frames only).
     epochs, minibatch_size: passes over each batch, and the minibatch.
     lr, anneal_lr: Adam's step, annealed linearly to zero over the frame budget.
+    actor_lr: the policy's own step (None: ``lr``). CPG-PPO's eight gains are of order
+        1-10, and the CPG-actor-critic steps them at 0.03: at 3e-4 a run of 500 updates
+        moves a gain by at most about 0.15.
+    separate_clip: clip the policy's and the value network's gradients each to
+        ``max_grad_norm`` (False: one clip over both, so the value's gradient, about 20x
+        the policy's at the start, scales every policy update).
     gamma, lmbda: discount per PPO step and GAE's lambda.
+    horizon_s, gae_horizon_s: set the discount and GAE's lambda from horizons in
+        seconds instead, ``1 - dt / H`` at the control interval ``dt`` (0.99 per 5 ms is
+        a 0.5 s horizon, less than half a stride; the CPG-actor-critic's is about 2 s).
+        Each replaces ``gamma`` / ``lmbda``, which must then stay at their defaults.
     clip_epsilon, entropy_coef, critic_coef, max_grad_norm: the PPO loss.
     hidden: units of each of the two hidden layers (tanh) of the MLPs.
+    orthogonal_init: orthogonal weights and zero biases (gain sqrt 2 in the hidden
+        layers, 0.01 on the policy's mean head, 1 on the value head), as the PPO
+        implementation studies recommend (Huang et al. 2022; Andrychowicz et al. 2021);
+        False: torch's default (initial mean torques up to about +-65 N m).
     init_sigma: the policy's initial standard deviation, as a fraction of the action's
         half-range for the MLP policies and in u units for ``cpg`` (the CPG-actor-critic's
         0.5).
@@ -98,13 +112,18 @@ class PPOConfig:
     minibatch_size: int = 1024
     lr: float = 3e-4
     anneal_lr: bool = True
+    actor_lr: float | None = None
+    separate_clip: bool = False
     gamma: float = 0.99
     lmbda: float = 0.95
+    horizon_s: float | None = None
+    gae_horizon_s: float | None = None
     clip_epsilon: float = 0.2
     entropy_coef: float = 0.0
     critic_coef: float = 0.25
     max_grad_norm: float = 0.5
     hidden: int = 64
+    orthogonal_init: bool = False
     init_sigma: float = 0.5
     eval_every_frames: int | None = None
     stop_on_walk: bool = False
@@ -123,6 +142,15 @@ class PPOConfig:
         check_float("ppo.lr", self.lr, 0.0, lo_open=True)
         check_float("ppo.gamma", self.gamma, 0.0, 1.0, lo_open=True)
         check_float("ppo.lmbda", self.lmbda, 0.0, 1.0)
+        if self.actor_lr is not None:
+            check_float("ppo.actor_lr", self.actor_lr, 0.0, lo_open=True)
+        for key, default, horizon in (("gamma", 0.99, "horizon_s"), ("lmbda", 0.95, "gae_horizon_s")):
+            if getattr(self, horizon) is None:
+                continue
+            check_float(f"ppo.{horizon}", getattr(self, horizon), 0.0, lo_open=True)
+            if getattr(self, key) != default:
+                raise ValueError(f"ppo.{horizon} replaces ppo.{key}: set one of them "
+                                 f"(got ppo.{key}={getattr(self, key)})")  # fmt: skip
         check_float("ppo.clip_epsilon", self.clip_epsilon, 0.0, lo_open=True)
         check_float("ppo.entropy_coef", self.entropy_coef, 0.0)
         check_float("ppo.critic_coef", self.critic_coef, 0.0)
@@ -133,6 +161,20 @@ class PPOConfig:
             check_int("ppo.eval_every_frames", self.eval_every_frames, 1)
         check_int("ppo.checkpoint_every", self.checkpoint_every, 1)
 
+    def discounts(self, control_dt: float) -> tuple[float, float]:
+        """``(gamma, lambda)`` per PPO step of ``control_dt`` seconds."""
+
+        def per_step(horizon, value, key):
+            if horizon is None:
+                return value
+            if not horizon > control_dt:
+                raise ValueError(f"ppo.{key}={horizon} s must exceed the control interval "
+                                 f"({control_dt} s)")  # fmt: skip
+            return 1.0 - control_dt / horizon
+
+        return (per_step(self.horizon_s, self.gamma, "horizon_s"),
+                per_step(self.gae_horizon_s, self.lmbda, "gae_horizon_s"))  # fmt: skip
+
     @property
     def eval_interval(self) -> int:
         """Frames between walk tests (``eval_every_frames``, or the kind's default)."""
@@ -142,8 +184,14 @@ class PPOConfig:
 
 
 # the per-batch metrics of a run (counts since the start): episodes.csv's header
+# mean_episode_return is the sum over a sub-env's slot (which can hold several episodes);
+# return_per_episode is over the episodes that ended in the batch. The diagnostics are
+# means over the batch's minibatch updates (ClipPPOLoss's own terms) and the batch's sigma
+# (the policy's scale, in its distribution's units).
+DIAGNOSTICS = ("kl_approx", "clip_fraction", "explained_variance", "value_loss", "sigma")
 METRICS = ("batch", "episodes", "frames", "mean_episode_length_s", "mean_episode_return",
-           "reward_per_step", "eval_walks", "eval_distance_m", "eval_time_s", "wall_s")  # fmt: skip
+           "return_per_episode", "reward_per_step", *DIAGNOSTICS, "eval_walks",
+           "eval_distance_m", "eval_time_s", "wall_s")  # fmt: skip
 
 
 # --------------------------------------------------------------------------- the envs
@@ -272,7 +320,21 @@ def build_modules(env: TransformedEnv, cfg: PPOConfig, actor_cfg: ActorConfig | 
         td = env.fake_tensordict()
         actor(td)
         value(td)
+    if cfg.orthogonal_init:
+        if cfg.env != "cpg":  # CPG-PPO's mean is the feedback actor: its gains stay as set
+            orthogonal_init(net[0], head_gain=0.01)
+        orthogonal_init(value.module, head_gain=1.0)
     return actor, value
+
+
+def orthogonal_init(mlp: nn.Module, head_gain: float) -> None:
+    """Orthogonal weights (gain sqrt 2; ``head_gain`` on the last layer) and zero biases
+    for every ``nn.Linear`` of ``mlp``."""
+    layers = [m for m in mlp.modules() if isinstance(m, nn.Linear)]
+    with torch.no_grad():
+        for k, layer in enumerate(layers):
+            nn.init.orthogonal_(layer.weight, gain=head_gain if k == len(layers) - 1 else math.sqrt(2))
+            nn.init.zeros_(layer.bias)
 
 
 def frozen_env_factory(kind: str, config, cpg_cfg: CPGConfig, norm: VecNorm | None):
@@ -338,8 +400,13 @@ def build(env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, cfg: PPOConfig, seed: i
     norm = VecNorm(in_keys=["observation"], decay=0.99999, eps=1e-2)
     env = make_env(cfg.env, config, cpg_cfg, cfg.num_envs, seed=seed, norm=norm)
     actor, value = build_modules(env, cfg, actor_cfg)
-    params = list(actor.parameters()) + list(value.parameters())
-    optim = torch.optim.Adam(params, lr=cfg.lr, eps=1e-5)
+    if cfg.actor_lr is None and not cfg.separate_clip:
+        optim = torch.optim.Adam([*actor.parameters(), *value.parameters()], lr=cfg.lr, eps=1e-5)
+    else:  # one group per network (Adam is per parameter: the same as two Adams)
+        optim = torch.optim.Adam([{"params": list(actor.parameters()), "lr": cfg.actor_lr or cfg.lr},
+                                  {"params": list(value.parameters()), "lr": cfg.lr}], eps=1e-5)  # fmt: skip
+    for g in optim.param_groups:
+        g["base_lr"] = g["lr"]
     # built here, before a resumed run loads its state: the collector's set-up resets the
     # env (drawing randomness and feeding the normaliser), which the checkpoint then undoes
     collector = Collector(env, actor, frames_per_batch=cfg.num_envs * env.base_env.config.max_steps,
@@ -374,24 +441,30 @@ def run_ppo(state: PPOState, env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, cfg:
     loss = ClipPPOLoss(state.actor, state.value, clip_epsilon=cfg.clip_epsilon,
                        entropy_bonus=cfg.entropy_coef > 0, entropy_coeff=cfg.entropy_coef,
                        critic_coeff=cfg.critic_coef, loss_critic_type="l2", normalize_advantage=True)  # fmt: skip
-    gae = GAE(gamma=cfg.gamma, lmbda=cfg.lmbda, value_network=state.value, average_gae=False)
+    gamma, lmbda = cfg.discounts(config.control_dt)
+    gae = GAE(gamma=gamma, lmbda=lmbda, value_network=state.value, average_gae=False)
     t_start = time.perf_counter() - state.wall_s
     n_updates = state.batches * updates_per_batch
-    params = [p for g in state.optim.param_groups for p in g["params"]]
+    groups = [[p for g in state.optim.param_groups for p in g["params"]]]
+    if cfg.separate_clip:
+        groups = [list(g["params"]) for g in state.optim.param_groups]
     for batch in [] if budget_spent(state, cfg) else state.collector:  # a finished run's resume
         done = batch["next", "done"].squeeze(-1)
         state.episodes += int(done.sum())
         lengths = batch["next", "time"].squeeze(-1)[done]
         returns = batch["next", "reward"].squeeze(-1).sum(-1)  # per sub-env slot
+        ended = episode_returns(batch["next", "reward"].squeeze(-1), done)
         with torch.no_grad():
             gae(batch)
         keys = {*loss.in_keys, "advantage", "value_target"}  # what the loss reads, contiguous
         flat = batch.select(*keys, strict=False).reshape(-1).contiguous()
+        diag = {k: 0.0 for k in ("kl_approx", "clip_fraction", "explained_variance", "loss_critic")}
+        n_mb = 0
         for _ in range(cfg.epochs):
             for idx in torch.randperm(len(flat)).split(cfg.minibatch_size):
                 if cfg.anneal_lr:
                     for g in state.optim.param_groups:
-                        g["lr"] = cfg.lr * max(
+                        g["lr"] = g.get("base_lr", cfg.lr) * max(
                             0.0, 1.0 - n_updates / (n_batches * updates_per_batch)
                         )
                 terms = loss(flat[idx])
@@ -400,16 +473,25 @@ def run_ppo(state: PPOState, env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, cfg:
                     total = total + terms["loss_entropy"]
                 state.optim.zero_grad()
                 total.backward()
-                nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
+                for params in groups:
+                    nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
                 state.optim.step()
                 n_updates += 1
+                n_mb += 1
+                for k in diag:
+                    if k in terms.keys():
+                        diag[k] += float(terms[k].detach().mean())
         before = state.frames
         state.frames += fpb
         state.batches += 1
         row = {"batch": state.batches - 1, "episodes": state.episodes, "frames": state.frames,
                "mean_episode_length_s": float(lengths.mean()) if len(lengths) else float("nan"),
                "mean_episode_return": float(returns.mean()),
-               "reward_per_step": float(batch["next", "reward"].mean())}  # fmt: skip
+               "return_per_episode": float(ended.mean()) if len(ended) else float("nan"),
+               "reward_per_step": float(batch["next", "reward"].mean()),
+               "kl_approx": diag["kl_approx"] / n_mb, "clip_fraction": diag["clip_fraction"] / n_mb,
+               "explained_variance": diag["explained_variance"] / n_mb,
+               "value_loss": diag["loss_critic"] / n_mb, "sigma": float(batch["scale"].mean())}  # fmt: skip
         if state.frames // cfg.eval_interval > before // cfg.eval_interval:
             test_env = frozen_env_factory(cfg.env, config, cpg_cfg, state.norm)(
                 [[]], criterion.duration_s
@@ -436,6 +518,20 @@ def run_ppo(state: PPOState, env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, cfg:
     return {"walked": fw is not None, "episodes_to_walk": fw and fw["episodes"],
             "frames_to_walk": fw and fw["frames"], "wall_s_to_walk": fw and round(fw["wall_s"], 1),
             "episodes": state.episodes, "frames": state.frames, "history": state.history}  # fmt: skip
+
+
+def episode_returns(reward: torch.Tensor, done: torch.Tensor) -> torch.Tensor:
+    """The returns of the episodes that end in a batch (``reward``, ``done``: ``(n, T)``,
+    each row a sub-env's slot, which may hold several episodes; the first starts at the
+    slot's start, the collector resetting every sub-env there)."""
+    out = []
+    for r, d in zip(reward, done):
+        ends = torch.nonzero(d).flatten().tolist()
+        start = 0
+        for e in ends:
+            out.append(float(r[start : e + 1].sum()))
+            start = e + 1
+    return torch.tensor(out)
 
 
 def evaluate_policy(state: PPOState, env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, cfg: PPOConfig,

@@ -7,8 +7,10 @@
     python experiments/train_ppo.py resume=true hydra.run.dir=outputs/ppo/<run>
 
 Run folder: config.yaml, invocations.jsonl, episodes.csv (one row per collector batch:
-frames, episodes, mean episode length and return, the walk test where one ran, wall
-seconds since the start, rollouts included), checkpoint.pt (every
+frames, episodes, mean episode length and return, the return per ended episode, PPO's
+diagnostics: approximate KL, clip fraction, explained variance, value loss and sigma;
+the walk test where one ran, wall seconds since the start, rollouts included),
+ppo_curves.png (those per batch against frames), checkpoint.pt (every
 ppo.checkpoint_every batches; resume continues exactly), policy.pt (the final and the
 first walking policy, for replay: walk.py from_run=<run> controller=final|first_walk),
 final/ and first_walk/ (walk.py's pictures and metrics of each), summary.json (the evaluation protocol of
@@ -45,6 +47,7 @@ from cpgrl.recipes.runfolder import (  # noqa: E402
     to_yaml,
 )
 from cpgrl.recipes.walk import run_walk_ppo  # noqa: E402
+from cpgrl.viz.curves import ppo_curves  # noqa: E402
 
 log = logging.getLogger("train_ppo")
 
@@ -94,6 +97,8 @@ def run(dcfg: DictConfig) -> None:
     result = run_ppo(state, cfg.env, cfg.cpg, cfg.ppo, cfg.criterion, progress, save)
     bar.close()
     episodes.close()
+    if state.history:
+        ppo_curves(state.history, out / "ppo_curves.png")
 
     # --- evaluate and save: the final policy, and the first that walked
     fault_point("final_eval")

@@ -61,3 +61,26 @@ def learning_curves(episodes: dict, path: str | Path, first_walk: int | None = N
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return Path(path)
+
+
+PPO_PANELS = (("return_per_episode", "return per episode"),
+              ("mean_episode_length_s", "episode length (s)"), ("kl_approx", "approximate KL"),
+              ("clip_fraction", "clip fraction"), ("explained_variance", "explained variance"),
+              ("value_loss", "value loss"), ("sigma", "policy sigma"))  # fmt: skip
+
+
+def ppo_curves(history: list[dict], path: str | Path) -> Path:
+    """A PPO run's diagnostics per batch against frames (``cpgrl.baselines.ppo``'s
+    metrics; a column a run lacks is left out)."""
+    frames = np.array([h["frames"] for h in history], dtype=float)
+    panels = [(k, label) for k, label in PPO_PANELS if k in history[0]]
+    fig, axes = plt.subplots(len(panels), 1, figsize=(8, 1.6 * len(panels) + 1), sharex=True)
+    for ax, (key, label) in zip(np.atleast_1d(axes), panels):
+        y = np.array([h[key] for h in history], dtype=float)
+        ax.plot(frames, y, color="k", lw=1.0)
+        ax.set_ylabel(label, fontsize=8)
+    np.atleast_1d(axes)[-1].set_xlabel("frames")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return Path(path)
