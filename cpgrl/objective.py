@@ -82,7 +82,7 @@ def trajectory(behaviour: str, env_cfg, duration_s: float, cpg_cfg=None) -> dict
     if behaviour not in BEHAVIOURS:
         raise ValueError(f"behaviour {behaviour!r}: choose from {BEHAVIOURS}")
     fields = {**_body_fields(env_cfg), "episode_s": duration_s, "perturbations": [],
-              "init_noise": 0.0}  # fmt: skip
+              "init_noise": 0.0, "init_noise_rate": 0.0}  # fmt: skip
     if behaviour == "walk":
         from cpgrl.cpg.network import CPGConfig
         from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig

@@ -77,6 +77,20 @@ def test_same_seed_same_rollout_and_resets_differ():
     assert not torch.equal(env.reset()["theta"], env.reset()["theta"])
 
 
+def test_reset_noise_on_angles_then_angular_velocities():
+    """``init_noise`` draws the four angles' noise, then ``init_noise_rate`` their rates',
+    from the env's generator in that order (the oracle: the same generator by hand)."""
+    from cpgrl.envs import body
+
+    td = make(seed=3, init_noise=0.02, init_noise_rate=0.5).reset()
+    rng = np.random.default_rng(3)
+    theta = np.array(body.REFERENCE_Q0[2:]) + rng.normal(0.0, 0.02, size=4)
+    dtheta = rng.normal(0.0, 0.5, size=4)
+    np.testing.assert_allclose(td["theta"].numpy(), theta, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(td["dtheta"].numpy(), dtheta, rtol=0, atol=1e-6)
+    assert not make(seed=3, init_noise=0.02).reset()["dtheta"].any()  # 0: no rate noise
+
+
 def test_two_envs_in_one_process_are_independent():
     acts_a, acts_b = torque_sequence(15, seed=1), torque_sequence(15, seed=2)
     alone = run(make(), acts_a)

@@ -47,7 +47,7 @@ from torchrl.objectives.value import GAE
 
 from cpgrl.cpg.feedback import ActorConfig, FeedbackActor
 from cpgrl.cpg.network import CPGConfig
-from cpgrl.envs.biped_env import BipedEnvConfig, TagaBipedEnv
+from cpgrl.envs.biped_env import BipedEnvConfig, TagaBipedEnv, noise_free
 from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
 from cpgrl.evaluate import EvalConfig, evaluate, walk_test_policy
 from cpgrl.gait import WalkCriterion
@@ -342,7 +342,7 @@ def frozen_env_factory(kind: str, config, cpg_cfg: CPGConfig, norm: VecNorm | No
     noise-free, the observation normalised by a frozen copy of the training statistics."""
 
     def factory(per_env, duration_s):
-        cfg = dataclasses.replace(config, episode_s=duration_s, init_noise=0.0)
+        cfg = noise_free(config, episode_s=duration_s)
         env = make_env(
             kind, cfg, cpg_cfg, len(per_env), norm=None if norm is None else norm.frozen_copy()
         )
@@ -613,7 +613,7 @@ def policy_rollout(p: RunPolicy, frame_size=(320, 240)):
     from cpgrl.evaluate import rollout_recorded
 
     def rollout(duration_s, every):
-        cfg = dataclasses.replace(p.config, episode_s=duration_s, init_noise=0.0)
+        cfg = noise_free(p.config, episode_s=duration_s)
         env = make_env(p.kind, cfg, p.cpg, 1, norm=p.norm.frozen_copy())
         return rollout_recorded(env, p.actor, every, frame_size)
 

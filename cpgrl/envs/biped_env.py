@@ -52,6 +52,7 @@ are not simulated and repeat their last observation and done flags with zero rew
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from dataclasses import dataclass, field
@@ -91,6 +92,8 @@ class BipedEnvConfig:
             gymnasium's Walker2d bounds its torso angle (``inf``: off, the paper's rule;
             the walk test's own thigh bound is pi/2).
         init_noise: standard deviation (rad) of Gaussian noise on the initial angles.
+        init_noise_rate: standard deviation (rad/s) of Gaussian noise on the initial
+            angular velocities (drawn after the angles'; 0: none, no draw).
         torque_limits: bound of each action entry (N m), Tr1..Tr6.
         blowup_velocity: a velocity (m/s or rad/s) beyond this magnitude, or a non-finite
             state, counts as a simulator blow-up (walking stays below about 20).
@@ -108,6 +111,7 @@ class BipedEnvConfig:
     fall_height: float = 0.7
     thigh_limit: float = math.inf
     init_noise: float = 0.0
+    init_noise_rate: float = 0.0
     torque_limits: list[float] = field(
         default_factory=lambda: [400.0, 400.0, 150.0, 150.0, 600.0, 600.0]
     )
@@ -128,6 +132,7 @@ class BipedEnvConfig:
         check_float("env.fall_height", self.fall_height, hi=start_z, hi_open=True)
         check_float("env.thigh_limit", self.thigh_limit, 0.0, lo_open=True, allow_inf=True)
         check_float("env.init_noise", self.init_noise, 0.0, 1.0)
+        check_float("env.init_noise_rate", self.init_noise_rate, 0.0, 10.0)
         if len(self.torque_limits) != 6:
             raise ValueError(f"env.torque_limits needs 6 entries, got {len(self.torque_limits)}")
         for k, lim in enumerate(self.torque_limits):
@@ -145,6 +150,12 @@ class BipedEnvConfig:
     def max_steps(self) -> int:
         """RL steps in a full episode."""
         return int(math.ceil(self.episode_s / self.control_dt - 1e-9))
+
+
+def noise_free(config, **changes):
+    """``config`` (a :class:`BipedEnvConfig` or a subclass) without reset noise, with
+    ``changes``: the env of a test (walk tests, evaluations, search candidates)."""
+    return dataclasses.replace(config, init_noise=0.0, init_noise_rate=0.0, **changes)
 
 
 def fallen(hip_height, theta, fall_height: float, thigh_limit: float = math.inf):
@@ -346,6 +357,8 @@ class TagaBipedEnv(EnvBase):
             q, dq = self._starts[i, :6].copy(), self._starts[i, 6:].copy()
         if self.config.init_noise > 0:
             q[2:] += self._rng.normal(0.0, self.config.init_noise, size=4)
+        if self.config.init_noise_rate > 0:
+            dq[2:] += self._rng.normal(0.0, self.config.init_noise_rate, size=4)
         return q, dq
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:

@@ -34,6 +34,7 @@ from cpgrl.cpg.feedback import (
     make_actor_module,
 )
 from cpgrl.cpg.network import CPGConfig
+from cpgrl.envs.biped_env import noise_free
 from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
 from cpgrl.gait import WalkCriterion
 from cpgrl.protocol import Ledger, ProtocolConfig, ResultState, ResultTracker, controller_walk_test
@@ -175,8 +176,7 @@ def run_search(
         cands = method.ask()
         p = len(cands)
         if p not in envs:  # (a restart may change the population size)
-            envs[p] = VirtualBipedEnv(dataclasses.replace(env_cfg, init_noise=0.0), cpg_cfg,
-                                      batch_size=(p,), seed=seed)  # fmt: skip
+            envs[p] = VirtualBipedEnv(noise_free(env_cfg), cpg_cfg, batch_size=(p,), seed=seed)
         t0 = time.perf_counter()
         results = population_returns(envs[p], np.asarray(cands))
         wall = (time.perf_counter() - t0) / p
