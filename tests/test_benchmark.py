@@ -119,3 +119,21 @@ def test_report_of_a_run_is_the_protocol_on_its_recorded_results(tmp_path):
     (run / "summary.json").write_text(json.dumps(summary))
     with pytest.raises(RunFolderError, match="no budget marks"):
         report_run(run, small, crit)
+
+
+def test_the_report_gives_each_marks_success_and_the_wall_per_run():
+    """benchmark.md's second table: each mark's success fraction with its interval, and
+    the median wall time per run, as the rows hold them (a hand-made result)."""
+    from cpgrl.recipes.benchmark import markdown
+
+    row = {"runs": 4, "seeds": [0, 1, 2, 3], "robust": 2, "success_ci": [0.15, 0.85],
+           "robust_at_last_mark": 2, "median_budget_s": None, "median_budget_ci": [1250.0, None],
+           "train_sim_s_median": 10.0, "eval_sim_s_median": 5.0, "total_sim_s_median": 15.0,
+           "versus_baseline": None, "wall_s_median": 19.5,
+           "curve": [{"budget_s": 1250.0, "success": 0.25, "ci": [0.0, 0.75]},
+                     {"budget_s": 15000.0, "success": 0.5, "ci": [0.0, 1.0]}]}  # fmt: skip
+    taga = {"passed": 3, "trials": 4, "set": "report", "fraction": 0.75, "robust": True,
+            "largest_push_every_phase_forward_ns": 20.0, "largest_push_every_phase_backward_ns": 40.0}  # fmt: skip
+    md = markdown({"baseline": "m", "methods": {"m": row}, "taga": taga, "backend": "native"})
+    assert "| method | 1,250 s | 15,000 s | wall per run, s |" in md
+    assert "| m | 0.25 [0.00, 0.75] | 0.50 [0.00, 1.00] | 20 |" in md

@@ -12,7 +12,9 @@ the table gives per method: the runs that reached a robust walker within the bud
 of medians to the baseline (``--baseline``; default: the method with the smallest median)
 and the probability that a run needs less budget than one of the baseline's, each with
 its interval; the simulated seconds spent (training, evaluation, total), and Taga's
-hand-tuned gains under the report set as the reference row. Writes ``benchmark.md``,
+hand-tuned gains under the report set as the reference row. A second table gives each
+method's success fraction at every budget mark with its interval, and the median wall
+time of one run (``summary.json``'s ``wall_s``). Writes ``benchmark.md``,
 ``benchmark.json`` and ``success_vs_budget.png`` (success fraction against total
 simulated seconds, one line per method, with its interval) into ``--out``; the last
 stdout line is the JSON.
@@ -28,6 +30,7 @@ import statistics
 import sys
 from pathlib import Path
 
+from cpgrl import runs
 from cpgrl.benchmark import budget_to_robust, method_stats, report_run, versus
 from cpgrl.gait import WalkCriterion
 from cpgrl.protocol import ProtocolConfig
@@ -61,8 +64,9 @@ def table(methods: dict[str, list[Path]], baseline: str | None = None, backend: 
     marks = protocol.budgets_s()
     rows, budgets = {}, {}
     for name, folders in methods.items():
-        reports = [report_run(run, protocol, criterion, backend, trial_set)
-                   for f in folders for run in runs_in(f)]  # fmt: skip
+        folders_ = [run for f in folders for run in runs_in(f)]
+        reports = [report_run(run, protocol, criterion, backend, trial_set) for run in folders_]
+        walls = [runs.read_summary(run).get("wall_s") for run in folders_]
         if not reports:
             raise SystemExit(f"--method {name}: no run folders under {[str(f) for f in folders]}")
         b = [budget_to_robust(r) for r in reports]
@@ -79,6 +83,8 @@ def table(methods: dict[str, list[Path]], baseline: str | None = None, backend: 
                       "robust_at_last_mark": sum(r["marks"][-1]["robust"] for r in reports),
                       **{f"{k}_median": statistics.median(s[k] for s in spent)
                          for k in ("train_sim_s", "eval_sim_s", "total_sim_s", "episodes")},
+                      "wall_s_median": (statistics.median(w for w in walls if w is not None)
+                                        if any(w is not None for w in walls) else None),
                       "budget_to_robust_s": [None if math.isinf(x) else x for x in b]}  # fmt: skip
     finite = {n: r["median_budget_s"] for n, r in rows.items()}
     if baseline is None:
@@ -122,6 +128,16 @@ def markdown(res: dict) -> str:
             f"| {_s(r['median_budget_s'])} "
             f"[{_s(lo)}, {_s(hi)}] | {ratio} | {p} | {r['train_sim_s_median']:,.0f} / "
             f"{r['eval_sim_s_median']:,.0f} / {r['total_sim_s_median']:,.0f} |")  # fmt: skip
+    marks = [c["budget_s"] for c in next(iter(res["methods"].values()))["curve"]]
+    lines += ["", "A robust walker by each budget mark (total simulated seconds), with its 95 % "
+              "bootstrap interval (rliable), and the median wall time of one run (its machine's "
+              "load included):", "",
+              "| method | " + " | ".join(f"{m:,.0f} s" for m in marks) + " | wall per run, s |",
+              "|---|" + "---|" * (len(marks) + 1)]  # fmt: skip
+    for name, r in res["methods"].items():
+        cells = [f"{c['success']:.2f} [{c['ci'][0]:.2f}, {c['ci'][1]:.2f}]" for c in r["curve"]]
+        wall = "-" if r.get("wall_s_median") is None else f"{r['wall_s_median']:,.0f}"
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {wall} |")
     t = res["taga"]
     if res.get("trial_set", "report") != "report":
         lines.insert(0, f"Judged on the {res['trial_set']} set (a tuning screen), not the report "
