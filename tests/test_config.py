@@ -181,3 +181,17 @@ def test_every_search_composes_with_its_own_keys(kind):
     foreign = "search.directions=3" if kind != "ars" else "search.sigma0=1"
     with pytest.raises((ConfigCompositionException, ValueError)):
         config.to_dataclass(load("search", [f"search={kind}", foreign]))
+
+
+def test_the_paper_preset_is_the_paper_as_written():
+    """algo=paper (docs/spec/cpg_actor_critic.md section 2): the critic on z = (nu, x, u),
+    41 inputs with u itself (not u - pi(S)), the one-step Sarsa target, plain gradient
+    ascent (SGD, no momentum) of eq. 9 at the executed u, noise on u; a critic given on
+    the command line still wins."""
+    cfg = config.to_dataclass(load("train", ["algo=paper"]))
+    assert cfg.critic.features == ["cpg_u", "cpg_v", "hip_z", "hip_vel", "theta", "dtheta",
+                                   "action_flexor"] and cfg.critic.in_dim == 24 + 11 + 6  # fmt: skip
+    assert cfg.algo.nstep == 1 and cfg.algo.update.kind == "dq_du" and cfg.algo.update.at == "executed"
+    assert cfg.algo.update.optimizer == "sgd" and cfg.algo.exploration.kind == "action"
+    other = config.to_dataclass(load("train", ["algo=paper", "critic=ngnet_reduced"]))
+    assert other.critic.features[-1] == "action_delta_flexor" and other.algo.nstep == 1

@@ -1,0 +1,15 @@
+# The CPG-actor-critic as the 2002 paper writes it (issue 36): the critic on z = (nu, x, u)
+# (critic=ngnet_paper, 41 inputs, u itself), the one-step Sarsa target r + gamma Q(z') of
+# eq. 8 (nstep 1), the actor's step of eq. 9 as plain gradient ascent on sum_t dQ/du du/dpsi
+# with a fixed step (SGD, no momentum), Gaussian noise on u. The paper leaves the step, the
+# noise, gamma and the NGnet's settings open: here they are the default learner's
+# (docs/learning.md), the step not yet screened on tuning seeds (issue 36).
+#   python experiments/train.py algo=paper seed=100 algo.episodes=10000 algo.stop_when_settled=false
+defaults:
+  - exploration: action
+  - update: dq_du
+  - override /critic@_global_.critic: ngnet_paper
+  - _self_
+nstep: 1
+update:
+  optimizer: sgd
