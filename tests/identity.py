@@ -32,7 +32,7 @@ GOLDEN = ROOT / "tests" / "data" / "identity"
 # short episodes, a cheap walk test (3 s, judged on its last 2 s, without the stance and
 # alternation tests such a window cannot judge), a selection set of 3 trials with pushes
 # from 0.5 s, budget marks of a few episodes' worth, walk tests every 2 episodes
-BASE = ["env.backend=native", "env.episode_s=1.5", "video.enabled=false", "logger=none",
+BASE = ["env.backend=native", "algo.stop_when_settled=true", "env.episode_s=1.5", "video.enabled=false", "logger=none",
         "evaluation.long_s=1", "evaluation.push_impulses_ns=[20]", "criterion.duration_s=3",
         "criterion.window_s=2", "criterion.min_touchdowns=2", "criterion.min_stance=0",
         "criterion.max_stance=1", "criterion.min_alternation=0", "protocol.push_after_s=0.5",
@@ -48,6 +48,7 @@ CASES = {
     "advantage_pair": ["algo=advantage_pair", "algo.episodes=8"],
     "batched8": ["algo=batched8", "algo.episodes=16"],
     "cpg_nac": ["algo=cpg_nac", "algo.episodes=8"],
+    "paper": ["algo=paper", "algo.episodes=8"],  # golden written when the preset was added
     "nac_compatible": ["algo/update=compatible",
                        "algo.episodes_per_update=10", "algo.episodes=20"],  # fmt: skip
     # a walking start: the walk test passes, the result tracker ranks by the selection set, the

@@ -79,7 +79,11 @@ def test_cases_cover_every_preset():
     assert presets <= covered, f"presets without an identity case: {sorted(presets - covered)}"
 
 
-@pytest.mark.parametrize("case", sorted(CASES))
+# presets added after the learner had parts have no config of the flat layout
+AFTER_THE_PARTS = {"paper"}
+
+
+@pytest.mark.parametrize("case", sorted(set(CASES) - AFTER_THE_PARTS))
 def test_a_config_from_before_the_parts_reads_as_its_case(runs, case):
     """The legacy config.yaml of each case (the flat algo the code before the parts wrote)
     types, through the one reader of saved configs, to the same learner as the case's
