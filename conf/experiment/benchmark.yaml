@@ -13,6 +13,9 @@ algo:
 video:
   enabled: false
 # as a multirun (one process, seeds in turn): python experiments/train.py -m experiment=benchmark
+# two jobs side by side (joblib cannot resolve the folder's ${hydra:runtime.choices.algo}: name it):
+#   python experiments/train.py -m experiment=benchmark hydra/launcher=joblib hydra.launcher.n_jobs=2 \
+#     hydra.sweep.dir=multirun/benchmark/cpg_actor_critic
 hydra:
   sweeper:
     params:
