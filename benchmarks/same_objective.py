@@ -42,12 +42,14 @@ def main() -> None:
         print(json.dumps(out, indent=1))
         return
     hs = " | ".join(f"value at {h:g} s (rank)" for h in HORIZONS)
-    print(f"| reward | fall rule | behaviour | lasts, s | mean speed, m/s | reward per step | {hs} |")
-    print("|---|---|---|---|---|---|" + "---|" * len(HORIZONS))
+    print(f"| reward | fall rule | behaviour | lasts, s | mean speed, m/s | lowest hip, m | "
+          f"widest thigh, deg | reward per step | {hs} |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|" + "---|" * len(HORIZONS))
     for r in out:
         vals = " | ".join(f"{r[f'value_{h:g}s']:.1f} ({r[f'rank_{h:g}s']})" for h in HORIZONS)
         print(f"| {r['reward']} | {r['fall rule']} | {r['behaviour']} | {r['lasts_s']:.2f} | "
-              f"{r['mean_speed_mps']:.2f} | {r['reward_per_step']:.3f} | {vals} |")
+              f"{r['mean_speed_mps']:.2f} | {r['min_hip_m']:.3f} | {r['max_thigh_deg']:.0f} | "
+              f"{r['reward_per_step']:.3f} | {vals} |")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -171,6 +171,7 @@ def method_stats(budgets: list[float], marks_s: list[float], seed: int = 0) -> d
     med, med_ci = rly.get_interval_estimates({"m": x}, lambda s: np.array([np.median(s)]), reps=REPS)
     curve = []
     for mark in marks_s:
+        np.random.seed(seed)  # each mark's own draw: the same runs give the same interval
         pt, ci = rly.get_interval_estimates({"m": x}, lambda s, m=mark: np.array([np.mean(s <= m)]),
                                             reps=REPS)  # fmt: skip
         curve.append({"budget_s": mark, "success": float(pt["m"][0]),

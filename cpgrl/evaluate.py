@@ -30,7 +30,7 @@ import torch
 
 from cpgrl.cpg.feedback import FeedbackActor, make_actor_module
 from cpgrl.cpg.network import CPGConfig
-from cpgrl.envs.biped_env import noise_free
+from cpgrl.envs.biped_env import protocol_env
 from cpgrl.envs.perturbations import Perturbation, push
 from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
 from cpgrl.gait import WalkCriterion, gait_metrics, walks
@@ -274,7 +274,7 @@ def controller_env_factory(env_config: VirtualEnvConfig, cpg_config: CPGConfig):
     the reference start)."""
 
     def make_env(per_env: list[list[Perturbation]], duration_s: float, starts=None):
-        cfg = noise_free(env_config, episode_s=duration_s)
+        cfg = protocol_env(env_config, episode_s=duration_s)
         env = VirtualBipedEnv(
             cfg, cpg_config, batch_size=(len(per_env),) if len(per_env) > 1 else ()
         )

@@ -6,7 +6,8 @@ interval) and a discount, :func:`same_objective` gives the discounted value
 ``V = sum_t gamma^t r_t`` from the reference start of three behaviours of the body:
 
 * ``walk``: Taga's hand-tuned CPG gait (the virtual system at the MDP's control
-  interval; it walks at 1.32 m/s and never falls);
+  interval; 1.30 m/s over a 10 s episode from rest, 1.32 m/s once under way; it never
+  falls);
 * ``stand``: a PD hold of both legs upright (:class:`PostureHold`, the hip settles at
   1.04 m and stays there);
 * ``dive``: the same PD hold aimed at both thighs 1 rad forward: the hip surges ahead at
@@ -15,9 +16,10 @@ interval) and a discount, :func:`same_objective` gives the discounted value
 
 Each value is the MDP's own: the episode ends at the env's fall rule (the env runs with
 the config's ``fall_height`` and ``thigh_limit``), and the reward is the env's reward
-function (:func:`cpgrl.envs.rewards.terms`) of the state reached, with the torques the
-body received as the action (the virtual system's own action is the CPG input ``u``, so
-its env reward would charge ``u``, not torques). ``benchmarks/same_objective.py``
+function (:func:`cpgrl.envs.rewards.terms`) of the state reached, with torques as the
+action: the torque env's action, and for the walk the torques of each interval's last
+physics step (the virtual system's own action is the CPG input ``u``, so its env reward
+would charge ``u``; the control cost is 1e-3 of the reward's scale either way). ``benchmarks/same_objective.py``
 prints the table for every preset and horizon (docs/ppo.md).
 """
 
@@ -128,6 +130,8 @@ def same_objective(env_cfg, horizons_s=(0.5, 2.0), duration_s: float = 10.0,
         r = step_rewards(traj, env_cfg)
         row = {"behaviour": name, "lasts_s": float(traj["time"][-1]), "fell": bool(traj["fell"][0]),
                "mean_speed_mps": float(traj["hip_vel"][1:, 0].mean()),
+               "min_hip_m": float(traj["hip_height"][:, 0].min()),
+               "max_thigh_deg": float(np.degrees(np.abs(traj["theta"][:, :2]).max())),
                "reward_per_step": float(r.mean())}  # fmt: skip
         for h in horizons_s:
             row[f"value_{h:g}s"] = discounted_value(r, gamma_for_horizon(h, env_cfg.control_dt))

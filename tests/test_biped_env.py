@@ -91,6 +91,18 @@ def test_reset_noise_on_angles_then_angular_velocities():
     assert not make(seed=3, init_noise=0.02).reset()["dtheta"].any()  # 0: no rate noise
 
 
+def test_the_protocols_env_judges_by_its_own_fall_rule():
+    """protocol_env: what a walk test or trial runs: no reset noise, the default fall
+    rule (hip below 0.7 m, no thigh limit), whatever rule a method trained under."""
+    from cpgrl.envs.biped_env import protocol_env
+
+    trained = BipedEnvConfig(fall_height=0.9, thigh_limit=1.5, init_noise=0.05,
+                             init_noise_rate=0.5, episode_s=5.0)  # fmt: skip
+    judged = protocol_env(trained, episode_s=30.0)
+    assert (judged.fall_height, judged.thigh_limit) == (0.7, float("inf"))
+    assert (judged.init_noise, judged.init_noise_rate, judged.episode_s) == (0.0, 0.0, 30.0)
+
+
 def test_two_envs_in_one_process_are_independent():
     acts_a, acts_b = torque_sequence(15, seed=1), torque_sequence(15, seed=2)
     alone = run(make(), acts_a)

@@ -44,6 +44,15 @@ def test_a_torque_behaviours_rewards_are_the_envs_own(behaviour, preset):
     assert bool(traj["fell"][0]) == (behaviour == "dive")  # the stand holds, the dive falls
 
 
+def test_the_walks_rewards_are_the_virtual_systems_own_under_the_paper_reward():
+    """The paper's reward has no action term, so the virtual system pays exactly what
+    the check computes for Taga's walk."""
+    traj = trajectory("walk", BODY, 2.0)
+    np.testing.assert_allclose(step_rewards(traj, BODY), traj["reward"][1:, 0], rtol=1e-5,
+                               atol=1e-6)  # fmt: skip
+    assert not traj["fell"][0] and traj["time"][-1] == pytest.approx(2.0)
+
+
 def test_the_thigh_limit_ends_the_episode_where_a_thigh_first_passes_it():
     cfg = dataclasses.replace(BODY, thigh_limit=0.5)
     traj = trajectory("dive", cfg, 2.0)
@@ -52,8 +61,9 @@ def test_the_thigh_limit_ends_the_episode_where_a_thigh_first_passes_it():
     assert traj["hip_height"][-1, 0] > BODY.fall_height  # the hip alone would not end it
     assert fallen(np.array([1.0, 1.0]), np.array([[0.4, -0.6, 0, 0], [0.4, 0.2, 2.0, 0]]), 0.7,
                   0.5).tolist() == [True, False]  # a shank does not count  # fmt: skip
-    with pytest.raises(ValueError, match="env.thigh_limit"):
-        BipedEnvConfig(thigh_limit=0.0)
+    for bad in (0.0, 0.2):  # the start's thighs are 0.16 and 0.22 rad from vertical
+        with pytest.raises(ValueError, match="env.thigh_limit"):
+            BipedEnvConfig(thigh_limit=bad)
 
 
 def test_the_walker_reward_with_the_posture_rule_ranks_the_walk_first():

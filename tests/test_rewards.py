@@ -49,6 +49,8 @@ def test_walker_terms_by_hand():
     np.testing.assert_allclose(t["reward_forward"], [5.75])
     with pytest.raises(ValueError, match="env.reward.forward_cap"):
         RewardConfig(preset="walker", forward_cap=0.0)
+    with pytest.raises(ValueError, match="applies to the walker preset only"):
+        RewardConfig(preset="locomotion", forward_cap=3.0)  # it would clip nothing there
 
 
 def test_unknown_preset_is_refused():

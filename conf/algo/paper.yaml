@@ -4,7 +4,7 @@
 # with a fixed step (SGD, no momentum), Gaussian noise on u. The paper leaves the step, the
 # noise, gamma and the NGnet's settings open: here they are the default learner's
 # (docs/learning.md), the step not yet screened on tuning seeds (issue 36).
-#   python experiments/train.py algo=paper seed=100 algo.episodes=10000 algo.stop_when_settled=false
+#   python experiments/train.py algo=paper seed=100      # the protocol's budget (train.yaml's default)
 defaults:
   - exploration: action
   - update: dq_du

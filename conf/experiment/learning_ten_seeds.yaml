@@ -8,6 +8,7 @@ defaults:
 env:
   backend: native  # the published runs (env.backend=bullet: PyBullet, 2-3x slower; docs/learning.md compares them)
 algo:
+  episodes: 3000  # its budget (train.yaml's main job defaults to the protocol's whole budget)
   stop_when_settled: false
 video:
   enabled: false

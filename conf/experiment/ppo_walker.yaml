@@ -1,7 +1,9 @@
 # @package _global_
 # PPO-torque on an MDP whose optimum is a walk (docs/ppo.md, issue 37): the walker reward
 # (Walker2d's form, the rewarded speed clipped at 1.5 m/s), the posture fall rule (the hip
-# below 0.9 m or a thigh past 90 degrees), a 2 s horizon, reset noise on angles and rates,
+# below 0.9 m or a thigh past 90 degrees; the walk tests judge by the protocol's own rule),
+# a 2 s discount horizon and GAE lambda 0.99 (its window dt / (1 - gamma lambda) is 0.4 s),
+# reset noise on angles and rates,
 # one gradient clip per network, orthogonal initialisation with a small policy head,
 # 64 sub-envs on the native backend. These settings were set by the reasoning in
 # docs/ppo.md, not screened (0 configurations on tuning seeds so far).
@@ -24,6 +26,3 @@ ppo:
   separate_clip: true
   orthogonal_init: true
   init_sigma: 0.2
-hydra:
-  run:
-    dir: outputs/ppo/walker_seed${seed}

@@ -47,7 +47,7 @@ from torchrl.objectives.value import GAE
 
 from cpgrl.cpg.feedback import ActorConfig, FeedbackActor
 from cpgrl.cpg.network import CPGConfig
-from cpgrl.envs.biped_env import BipedEnvConfig, TagaBipedEnv, noise_free
+from cpgrl.envs.biped_env import BipedEnvConfig, TagaBipedEnv, protocol_env
 from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
 from cpgrl.evaluate import EvalConfig, evaluate, walk_test_policy
 from cpgrl.gait import WalkCriterion
@@ -187,7 +187,9 @@ class PPOConfig:
 # mean_episode_return is the sum over a sub-env's slot (which can hold several episodes);
 # return_per_episode is over the episodes that ended in the batch. The diagnostics are
 # means over the batch's minibatch updates (ClipPPOLoss's own terms) and the batch's sigma
-# (the policy's scale, in its distribution's units).
+# (the policy's scale, in its distribution's units); value_loss is the value network's
+# mean squared error (ClipPPOLoss's loss_critic over critic_coef); a term the loss does
+# not report is NaN.
 DIAGNOSTICS = ("kl_approx", "clip_fraction", "explained_variance", "value_loss", "sigma")
 METRICS = ("batch", "episodes", "frames", "mean_episode_length_s", "mean_episode_return",
            "return_per_episode", "reward_per_step", *DIAGNOSTICS, "eval_walks",
@@ -342,7 +344,7 @@ def frozen_env_factory(kind: str, config, cpg_cfg: CPGConfig, norm: VecNorm | No
     noise-free, the observation normalised by a frozen copy of the training statistics."""
 
     def factory(per_env, duration_s):
-        cfg = noise_free(config, episode_s=duration_s)
+        cfg = protocol_env(config, episode_s=duration_s)
         env = make_env(
             kind, cfg, cpg_cfg, len(per_env), norm=None if norm is None else norm.frozen_copy()
         )
@@ -458,8 +460,7 @@ def run_ppo(state: PPOState, env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, cfg:
             gae(batch)
         keys = {*loss.in_keys, "advantage", "value_target"}  # what the loss reads, contiguous
         flat = batch.select(*keys, strict=False).reshape(-1).contiguous()
-        diag = {k: 0.0 for k in ("kl_approx", "clip_fraction", "explained_variance", "loss_critic")}
-        n_mb = 0
+        diag = {k: [] for k in ("kl_approx", "clip_fraction", "explained_variance", "loss_critic")}
         for _ in range(cfg.epochs):
             for idx in torch.randperm(len(flat)).split(cfg.minibatch_size):
                 if cfg.anneal_lr:
@@ -477,10 +478,9 @@ def run_ppo(state: PPOState, env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, cfg:
                     nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
                 state.optim.step()
                 n_updates += 1
-                n_mb += 1
-                for k in diag:
+                for k in diag:  # a term the loss does not report stays NaN, never 0
                     if k in terms.keys():
-                        diag[k] += float(terms[k].detach().mean())
+                        diag[k].append(float(terms[k].detach().mean()))
         before = state.frames
         state.frames += fpb
         state.batches += 1
@@ -489,9 +489,10 @@ def run_ppo(state: PPOState, env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, cfg:
                "mean_episode_return": float(returns.mean()),
                "return_per_episode": float(ended.mean()) if len(ended) else float("nan"),
                "reward_per_step": float(batch["next", "reward"].mean()),
-               "kl_approx": diag["kl_approx"] / n_mb, "clip_fraction": diag["clip_fraction"] / n_mb,
-               "explained_variance": diag["explained_variance"] / n_mb,
-               "value_loss": diag["loss_critic"] / n_mb, "sigma": float(batch["scale"].mean())}  # fmt: skip
+               **{k: _mean(diag[k]) for k in ("kl_approx", "clip_fraction", "explained_variance")},
+               # ClipPPOLoss's loss_critic carries critic_coef: the column is the value's MSE
+               "value_loss": _mean(diag["loss_critic"]) / cfg.critic_coef if cfg.critic_coef > 0
+               else float("nan"), "sigma": float(batch["scale"].mean())}  # fmt: skip
         if state.frames // cfg.eval_interval > before // cfg.eval_interval:
             test_env = frozen_env_factory(cfg.env, config, cpg_cfg, state.norm)(
                 [[]], criterion.duration_s
@@ -518,6 +519,10 @@ def run_ppo(state: PPOState, env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, cfg:
     return {"walked": fw is not None, "episodes_to_walk": fw and fw["episodes"],
             "frames_to_walk": fw and fw["frames"], "wall_s_to_walk": fw and round(fw["wall_s"], 1),
             "episodes": state.episodes, "frames": state.frames, "history": state.history}  # fmt: skip
+
+
+def _mean(values: list[float]) -> float:
+    return sum(values) / len(values) if values else float("nan")
 
 
 def episode_returns(reward: torch.Tensor, done: torch.Tensor) -> torch.Tensor:
@@ -613,7 +618,7 @@ def policy_rollout(p: RunPolicy, frame_size=(320, 240)):
     from cpgrl.evaluate import rollout_recorded
 
     def rollout(duration_s, every):
-        cfg = noise_free(p.config, episode_s=duration_s)
+        cfg = protocol_env(p.config, episode_s=duration_s)
         env = make_env(p.kind, cfg, p.cpg, 1, norm=p.norm.frozen_copy())
         return rollout_recorded(env, p.actor, every, frame_size)
 

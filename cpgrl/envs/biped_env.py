@@ -130,7 +130,9 @@ class BipedEnvConfig:
         check_float("env.episode_s", self.episode_s, 0.0, lo_open=True)
         start_z = body.START_HIP_HEIGHT
         check_float("env.fall_height", self.fall_height, hi=start_z, hi_open=True)
-        check_float("env.thigh_limit", self.thigh_limit, 0.0, lo_open=True, allow_inf=True)
+        # below the start's own thigh angle every episode would end at its first step
+        start_thigh = max(abs(a) for a in body.REFERENCE_Q0[2:4])
+        check_float("env.thigh_limit", self.thigh_limit, start_thigh, lo_open=True, allow_inf=True)
         check_float("env.init_noise", self.init_noise, 0.0, 1.0)
         check_float("env.init_noise_rate", self.init_noise_rate, 0.0, 10.0)
         if len(self.torque_limits) != 6:
@@ -154,8 +156,18 @@ class BipedEnvConfig:
 
 def noise_free(config, **changes):
     """``config`` (a :class:`BipedEnvConfig` or a subclass) without reset noise, with
-    ``changes``: the env of a test (walk tests, evaluations, search candidates)."""
+    ``changes`` (a search's candidate episodes: the training MDP, noise-free)."""
     return dataclasses.replace(config, init_noise=0.0, init_noise_rate=0.0, **changes)
+
+
+def protocol_env(config, **changes):
+    """``config`` as the walk test and the protocol's trials run it: no reset noise and
+    the protocol's own fall rule (``fall_height`` at its default, no thigh limit), so a
+    method trained under a stricter fall rule (PPO's posture rule) is judged as every
+    other; ``changes`` on top."""
+    defaults = {f.name: f.default for f in dataclasses.fields(BipedEnvConfig)}
+    return noise_free(config, fall_height=defaults["fall_height"],
+                      thigh_limit=defaults["thigh_limit"], **changes)  # fmt: skip
 
 
 def fallen(hip_height, theta, fall_height: float, thigh_limit: float = math.inf):

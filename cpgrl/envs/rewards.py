@@ -1,6 +1,6 @@
 """Reward terms as pure functions (numpy arrays or torch tensors, batched over leading
 dimensions); each returns its *weighted* term, so a reward is exactly the sum of its
-terms. Two presets (``env.reward``):
+terms. Three presets (``env.reward``):
 
 ``"paper"`` (Sato, Nakamura & Ishii 2002, section 4):
 
@@ -67,6 +67,10 @@ class RewardConfig:
                      "ctrl_weight"):  # fmt: skip
             check_float(f"env.reward.{name}", getattr(self, name))
         check_float("env.reward.forward_cap", self.forward_cap, 0.0, lo_open=True, allow_inf=True)
+        if self.preset != "walker" and self.forward_cap != 1.5:
+            raise ValueError(f"env.reward.forward_cap applies to the walker preset only (the "
+                             f"{self.preset} preset does not clip its speed term this way); "
+                             "set env.reward.preset=walker or leave the cap")  # fmt: skip
 
     @property
     def terms(self) -> tuple[str, ...]:

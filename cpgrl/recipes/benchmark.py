@@ -65,8 +65,10 @@ def table(methods: dict[str, list[Path]], baseline: str | None = None, backend: 
     rows, budgets = {}, {}
     for name, folders in methods.items():
         folders_ = [run for f in folders for run in runs_in(f)]
-        reports = [report_run(run, protocol, criterion, backend, trial_set) for run in folders_]
-        walls = [runs.read_summary(run).get("wall_s") for run in folders_]
+        pairs = sorted(((report_run(run, protocol, criterion, backend, trial_set),
+                         runs.read_summary(run).get("wall_s")) for run in folders_),
+                       key=lambda p: p[0]["seed"])  # in seed order: budget_to_robust_s[i]  # fmt: skip
+        reports, walls = [p[0] for p in pairs], [p[1] for p in pairs]
         if not reports:
             raise SystemExit(f"--method {name}: no run folders under {[str(f) for f in folders]}")
         b = [budget_to_robust(r) for r in reports]
@@ -85,6 +87,7 @@ def table(methods: dict[str, list[Path]], baseline: str | None = None, backend: 
                          for k in ("train_sim_s", "eval_sim_s", "total_sim_s", "episodes")},
                       "wall_s_median": (statistics.median(w for w in walls if w is not None)
                                         if any(w is not None for w in walls) else None),
+                      # the runs' budgets to a robust walk, in the order of "seeds"
                       "budget_to_robust_s": [None if math.isinf(x) else x for x in b]}  # fmt: skip
     finite = {n: r["median_budget_s"] for n, r in rows.items()}
     if baseline is None:

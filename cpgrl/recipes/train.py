@@ -15,8 +15,10 @@ pictures and video for each controller: result/ (the run's result: the best cont
 by the walk test and the pushes, see cpgrl.algos.cpg_ac.result),
 first_walk/ (the first that passed the walk test) and final/ (the last); summary.json
 (the evaluation protocol's numbers for each). The last stdout line is the summary JSON.
-The run ends when its result has settled (held for algo.settle_after walk tests), or at
-algo.episodes with algo.stop_when_settled=false.
+By default (conf/train.yaml) the run spends the benchmark protocol's whole budget
+(15,000 simulated seconds, its last mark ends the run; algo.episodes caps it); with
+algo.stop_when_settled=true it ends once its result has settled (held for
+algo.settle_after walk tests).
 
 A fresh run refuses a folder that holds a run already. ``resume=true`` continues the
 run exactly as if it had not been interrupted, with the run's own saved config: only
