@@ -27,7 +27,9 @@ def rows(path):
 
 
 def test_train_writes_run_folder_and_resumes(tmp_path):
-    proc = train([*TINY, f"hydra.run.dir={tmp_path}"])
+    # on PyBullet (the recipe's default backend is native since 2026-12-22: this keeps
+    # train.py on PyBullet covered end to end)
+    proc = train([*TINY, "env.backend=bullet", f"hydra.run.dir={tmp_path}"])
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert summary["episodes"] == 4 and len(summary["final_gains"]) == 8
@@ -52,7 +54,9 @@ def test_train_writes_run_folder_and_resumes(tmp_path):
     assert [int(r["episode"]) for r in first] == [0, 1, 2, 3]
     assert (tmp_path / "logs" / "scalars" / "return.csv").read_text().count("\n") == 4
     # resume with a larger budget: the old episodes stay, the new ones follow
-    proc = train([*TINY, "algo.episodes=6", "resume=true", f"hydra.run.dir={tmp_path}"])
+    assert "backend: bullet" in (tmp_path / "config.yaml").read_text()
+    proc = train([*TINY, "env.backend=bullet", "algo.episodes=6", "resume=true",
+                  f"hydra.run.dir={tmp_path}"])  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-3000:]
     after = rows(tmp_path / "episodes.csv")
     assert [int(r["episode"]) for r in after] == list(range(6))
