@@ -25,7 +25,6 @@ prints the table for every preset and horizon (docs/ppo.md).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -34,7 +33,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from cpgrl.envs import rewards
-from cpgrl.envs.biped_env import BipedEnvConfig, TagaBipedEnv, fallen
+from cpgrl.envs.biped_env import BipedEnvConfig, TagaBipedEnv, body_fields, fallen
 
 BEHAVIOURS = ("walk", "stand", "dive")
 HOLD_KP, HOLD_KD = 2000.0, 100.0  # N m / rad, N m s / rad: stands the body 30 s
@@ -70,10 +69,6 @@ class PostureHold(nn.Module):
         return torch.maximum(torch.minimum(tau, self.limits), -self.limits)
 
 
-def _body_fields(env_cfg) -> dict:
-    return {f.name: getattr(env_cfg, f.name) for f in dataclasses.fields(BipedEnvConfig)}
-
-
 def trajectory(behaviour: str, env_cfg, duration_s: float, cpg_cfg=None) -> dict:
     """One noise-free episode of ``behaviour`` (:data:`BEHAVIOURS`) on ``env_cfg``'s body,
     fall rule and control interval, up to ``duration_s`` or its fall
@@ -83,7 +78,7 @@ def trajectory(behaviour: str, env_cfg, duration_s: float, cpg_cfg=None) -> dict
 
     if behaviour not in BEHAVIOURS:
         raise ValueError(f"behaviour {behaviour!r}: choose from {BEHAVIOURS}")
-    fields = {**_body_fields(env_cfg), "episode_s": duration_s, "perturbations": [],
+    fields = {**body_fields(env_cfg), "episode_s": duration_s, "perturbations": [],
               "init_noise": 0.0, "init_noise_rate": 0.0}  # fmt: skip
     if behaviour == "walk":
         from cpgrl.cpg.network import CPGConfig

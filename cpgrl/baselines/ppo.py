@@ -47,7 +47,7 @@ from torchrl.objectives.value import GAE
 
 from cpgrl.cpg.feedback import ActorConfig, FeedbackActor
 from cpgrl.cpg.network import CPGConfig
-from cpgrl.envs.biped_env import BipedEnvConfig, TagaBipedEnv, protocol_env
+from cpgrl.envs.biped_env import BipedEnvConfig, TagaBipedEnv, body_fields, protocol_env
 from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
 from cpgrl.evaluate import EvalConfig, evaluate, walk_test_policy
 from cpgrl.gait import WalkCriterion
@@ -202,9 +202,7 @@ def env_config(kind: str, env_cfg: VirtualEnvConfig, cfg: PPOConfig):
     """The config of ``kind``'s base env: the body env's (``torque``, with its control
     interval) or the virtual env's, from the run's ``env`` settings."""
     if kind == "torque":
-        fields = {f.name: getattr(env_cfg, f.name) for f in dataclasses.fields(BipedEnvConfig)}
-        fields["n_substeps"] = cfg.n_substeps or 5
-        return BipedEnvConfig(**fields)
+        return BipedEnvConfig(**{**body_fields(env_cfg), "n_substeps": cfg.n_substeps or 5})
     return (
         env_cfg
         if cfg.n_substeps is None

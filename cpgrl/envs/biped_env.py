@@ -154,6 +154,12 @@ class BipedEnvConfig:
         return int(math.ceil(self.episode_s / self.control_dt - 1e-9))
 
 
+def body_fields(config) -> dict:
+    """The :class:`BipedEnvConfig` fields of ``config`` (a virtual env's config too): the
+    body env's settings of a run."""
+    return {f.name: getattr(config, f.name) for f in dataclasses.fields(BipedEnvConfig)}
+
+
 def noise_free(config, **changes):
     """``config`` (a :class:`BipedEnvConfig` or a subclass) without reset noise, with
     ``changes`` (a search's candidate episodes: the training MDP, noise-free)."""
@@ -165,9 +171,8 @@ def protocol_env(config, **changes):
     the protocol's own fall rule (``fall_height`` at its default, no thigh limit), so a
     method trained under a stricter fall rule (PPO's posture rule) is judged as every
     other; ``changes`` on top."""
-    defaults = {f.name: f.default for f in dataclasses.fields(BipedEnvConfig)}
-    return noise_free(config, fall_height=defaults["fall_height"],
-                      thigh_limit=defaults["thigh_limit"], **changes)  # fmt: skip
+    return noise_free(config, fall_height=BipedEnvConfig.fall_height,
+                      thigh_limit=BipedEnvConfig.thigh_limit, **changes)  # fmt: skip
 
 
 def fallen(hip_height, theta, fall_height: float, thigh_limit: float = math.inf):

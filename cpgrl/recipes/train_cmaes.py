@@ -20,14 +20,10 @@ from omegaconf import DictConfig
 
 from cpgrl import checkpoint  # noqa: E402
 from cpgrl.baselines.cmaes import METRICS, run_cmaes  # noqa: E402
-from cpgrl.config import CMAESRunConfig, WalkRunConfig  # noqa: E402
-from cpgrl.cpg.feedback import ActorConfig, FeedbackActor  # noqa: E402
-from cpgrl.evaluate import evaluate_controller  # noqa: E402
-from cpgrl.evaluate import summary as eval_summary  # noqa: E402
+from cpgrl.config import CMAESRunConfig  # noqa: E402
 from cpgrl.recipes.runfolder import (  # noqa: E402
     Progress,
     check_fresh,
-    finish,
     run_config,
     run_folder,
     run_recipe,
@@ -35,7 +31,7 @@ from cpgrl.recipes.runfolder import (  # noqa: E402
     set_threads,
     to_yaml,
 )
-from cpgrl.recipes.walk import run_walk  # noqa: E402
+from cpgrl.recipes.train_search import record_result  # noqa: E402
 
 
 @hydra.main(version_base="1.3", config_path="pkg://cpgrl.conf", config_name="cmaes")
@@ -66,32 +62,10 @@ def run(dcfg: DictConfig) -> None:
         writer.writerows(result["history"])
     # the CMA-ES object itself, in the project's checkpoint format (cpgrl.checkpoint.load)
     checkpoint.save(out / "checkpoint.pt", "cmaes", to_yaml(dcfg), result["state"])
-    res = result["result"]
-    controllers = {"final": result["final_gains"], "result": None if res is None else res["gains"],
-                   "first_walk": result["first_walk_gains"]}  # fmt: skip
-    evaluations = {}
-    for name, gains in controllers.items():
-        if gains is None:
-            evaluations[name] = None
-            continue
-        actor = ActorConfig(gains=gains)
-        (out / name).mkdir(exist_ok=True)
-        run_walk(WalkRunConfig(env=cfg.env, cpg=cfg.cpg, actor=actor, criterion=cfg.criterion,
-                               video=cfg.video, seed=cfg.seed), out / name)  # fmt: skip
-        # the gait's description (cpgrl.evaluate), not the benchmark's report set
-        evaluations[name] = eval_summary(evaluate_controller(
-            cfg.env, cfg.cpg, FeedbackActor(actor), cfg.evaluation, cfg.criterion))  # fmt: skip
-    summary = {"method": "cmaes", "control_interval_s": cfg.env.control_dt,
-               "walked": result["walked"], "episodes_to_walk": result["episodes_to_walk"],
-               "episodes": result["episodes"], "final_gains": result["final_gains"],
-               "result_gains": None if res is None else res["gains"],
-               "result_episode": None if res is None else res["episode"],
-               "result_selection": None if res is None else res["selection"],
-               "first_walk_gains": result["first_walk_gains"], "settled": result["settled"],
-               **evaluations, "budget": result["budget"], "anytime": result["anytime"],
-               "seed": cfg.seed, "wall_s": round(time.perf_counter() - t0, 1),
-               "run_dir": str(out)}  # fmt: skip
-    finish(out, summary)
+    head = {"method": "cmaes", "control_interval_s": cfg.env.control_dt,
+            "walked": result["walked"], "episodes_to_walk": result["episodes_to_walk"],
+            "episodes": result["episodes"]}  # fmt: skip
+    record_result(out, cfg, result, head, ("final", "result", "first_walk"), t0)
 
 
 if __name__ == "__main__":

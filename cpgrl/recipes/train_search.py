@@ -113,11 +113,25 @@ def run(dcfg: DictConfig) -> None:
     episodes.close()
 
     # --- evaluate and save: the result, the first walking center and the final one
+    head = {"method": method_name(cfg), "search": cfg.search.kind,
+            "control_interval_s": cfg.env.control_dt, "walked": result["walked"],
+            "episodes_to_walk": result["episodes_to_walk"], "episodes": result["episodes"],
+            "stopped_early": result["stopped_early"]}  # fmt: skip
+    record_result(out, cfg, result, head, ("result", "first_walk", "final"), t_start)
+
+
+def record_result(out, cfg, result: dict, head: dict, order: tuple[str, ...],
+                  t_start: float) -> None:  # fmt: skip
+    """A search's end (this recipe's and train_cmaes.py's): walk.py's pictures and the
+    evaluation summary of its three controllers (``result``, ``first_walk``, ``final``;
+    in ``order``), then summary.json: the method's own ``head`` keys, the gains, the
+    evaluations, the budget and its marks."""
     res = result["result"]
     controllers = {"result": None if res is None else res["gains"],
                    "first_walk": result["first_walk_gains"], "final": result["final_gains"]}  # fmt: skip
     evaluations = {}
-    for name, gains in controllers.items():
+    for name in order:
+        gains = controllers[name]
         if gains is None:
             evaluations[name] = None
             continue
@@ -125,12 +139,10 @@ def run(dcfg: DictConfig) -> None:
         (out / name).mkdir(exist_ok=True)
         run_walk(WalkRunConfig(env=cfg.env, cpg=cfg.cpg, actor=actor, criterion=cfg.criterion,
                                video=cfg.video, seed=cfg.seed), out / name)  # fmt: skip
+        # the gait's description (cpgrl.evaluate), not the benchmark's report set
         evaluations[name] = eval_summary(evaluate_controller(
             cfg.env, cfg.cpg, FeedbackActor(actor), cfg.evaluation, cfg.criterion))  # fmt: skip
-    summary = {"method": method_name(cfg), "search": cfg.search.kind,
-               "control_interval_s": cfg.env.control_dt, "walked": result["walked"],
-               "episodes_to_walk": result["episodes_to_walk"], "episodes": result["episodes"],
-               "stopped_early": result["stopped_early"], "final_gains": result["final_gains"],
+    summary = {**head, "final_gains": result["final_gains"],
                "result_gains": None if res is None else res["gains"],
                "result_episode": None if res is None else res["episode"],
                "result_selection": None if res is None else res["selection"],
