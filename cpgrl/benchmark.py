@@ -75,8 +75,9 @@ def report_run(run: str | Path, protocol: ProtocolConfig | None = None,
     env = saved.env if backend is None else dataclasses.replace(saved.env, backend=backend)
     if trial_set not in ("report", "selection"):
         raise ValueError(f"trial_set must be 'report' or 'selection', got {trial_set!r}")
+    anytime = summary["anytime"][:len(protocol.budgets_s())]  # a longer run: the benchmark's marks
     key = {"protocol": dataclasses.asdict(protocol), "criterion": dataclasses.asdict(criterion),
-           "backend": env.backend, "anytime": summary["anytime"]}  # fmt: skip
+           "backend": env.backend, "anytime": anytime}  # fmt: skip
     if trial_set != "report":
         key["trial_set"] = trial_set
     path = run / (REPORT_FILE if trial_set == "report" else f"{trial_set}.json")
@@ -90,7 +91,7 @@ def report_run(run: str | Path, protocol: ProtocolConfig | None = None,
     make_env = controller_env_factory(env, saved.cpg)
     cache: dict[str, dict] = {}
     marks = []
-    for row in summary["anytime"]:
+    for row in anytime:
         c = row["controller"]
         rep = None
         if c is not None:
@@ -116,7 +117,9 @@ def report_run(run: str | Path, protocol: ProtocolConfig | None = None,
 
 def check_run_protocol(run, used: ProtocolConfig, benchmark: ProtocolConfig) -> None:
     """A run is reported only if it picked its result on the benchmark's selection set
-    (never on its report set) and recorded it at the benchmark's marks."""
+    (never on its report set) and recorded it at the benchmark's marks. A run whose marks
+    go on past the benchmark's last (``algo=paper`` at the paper's budget) is read at the
+    benchmark's marks only: up to there it is the same run (the marks only end a run)."""
     from cpgrl.runs import RunFolderError
 
     if used.selection.stream == benchmark.report.stream:
@@ -125,9 +128,10 @@ def check_run_protocol(run, used: ProtocolConfig, benchmark: ProtocolConfig) -> 
     if dataclasses.asdict(used.selection) != dataclasses.asdict(benchmark.selection):
         raise RunFolderError(f"{run}: its selection set {dataclasses.asdict(used.selection)} is not "
                              f"the benchmark's {dataclasses.asdict(benchmark.selection)}")  # fmt: skip
-    if used.budgets_s() != benchmark.budgets_s():
-        raise RunFolderError(f"{run}: its budget marks {used.budgets_s()} are not the benchmark's "
-                             f"{benchmark.budgets_s()}")  # fmt: skip
+    n = len(benchmark.budgets_s())
+    if used.budgets_s()[:n] != benchmark.budgets_s():
+        raise RunFolderError(f"{run}: its budget marks {used.budgets_s()} do not begin with the "
+                             f"benchmark's {benchmark.budgets_s()}")  # fmt: skip
 
 
 def budget_to_robust(report: dict) -> float:

@@ -189,13 +189,19 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--trial-set", default="report", choices=("report", "selection"),
                    help="selection: judge each mark's result on the selection set (a tuning "
                         "screen's table; the report set is for the benchmark's tables only)")  # fmt: skip
+    p.add_argument("--marks", type=int, nargs="+", default=None, metavar="EPISODES",
+                   help="budget marks in episodes of simulated time (default: the benchmark's, "
+                        "protocol.budgets_episodes); runs are read at these marks, and a run's own "
+                        "marks must begin with them: --marks 250 500 1000 2000 3000 6000 12000 "
+                        "reads algo=paper's runs at the paper's budget")  # fmt: skip
     a = p.parse_args(argv)
+    protocol = ProtocolConfig() if a.marks is None else ProtocolConfig(budgets_episodes=a.marks)
     methods = {}
     for spec in a.method:
         if len(spec) < 2:
             p.error(f"--method {spec[0]}: give the method's run folders after its name")
         methods[spec[0]] = [Path(f) for f in spec[1:]]
-    res = table(methods, a.baseline, a.backend, trial_set=a.trial_set)
+    res = table(methods, a.baseline, a.backend, protocol=protocol, trial_set=a.trial_set)
     res["trial_set"] = a.trial_set
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / "benchmark.md").write_text(markdown(res))
