@@ -105,6 +105,11 @@ def test_report_of_a_run_is_the_protocol_on_its_recorded_results(tmp_path):
     assert report_run(run, small, crit) == rep  # the report's own file untouched
     other = report_run(run, ProtocolConfig(**{**small.__dict__, "robust_fraction": 0.1}), crit)
     assert other["key"]["protocol"]["robust_fraction"] == 0.1
+    # a benchmark whose marks are the first of the run's (the run went on past them, as
+    # algo=paper at the paper's budget does) reads the run at those marks only
+    short = report_run(run, ProtocolConfig(**{**small.__dict__, "budgets_episodes": [2, 6]}), crit)
+    assert [m["budget_s"] for m in short["marks"]] == [3.0, 9.0]
+    assert [m["fraction"] for m in short["marks"]] == [m["fraction"] for m in rep["marks"][:2]]
     from cpgrl.runs import RunFolderError
 
     # a run that picked its result on another selection set, or on the report set's
@@ -112,9 +117,21 @@ def test_report_of_a_run_is_the_protocol_on_its_recorded_results(tmp_path):
     for bad, why in ((dict(selection=TrialSetConfig(4, 4, 1)), "is not the benchmark's"),
                      (dict(report=TrialSetConfig(1, 1, 1), selection=TrialSetConfig(1, 1, 3)),
                       "drawn from the report set's stream"),
-                     (dict(budgets_episodes=[2, 6, 999]), "budget marks")):  # fmt: skip
+                     (dict(budgets_episodes=[2, 6, 999]), "do not begin with"),
+                     (dict(budgets_episodes=[2, 6, 1000, 2000]), "do not begin with")):  # fmt: skip
         with pytest.raises(RunFolderError, match=why):
             report_run(run, ProtocolConfig(**{**small.__dict__, **bad}), crit)
+    # the paper's course of learning on the same run: its figures, and the gains before
+    # learning are the run's own start (Taga's)
+    from cpgrl.cpg.matsuoka import TAGA_GAINS
+    from cpgrl.recipes import paper_report
+
+    paper_report.main([str(run), "--out", str(tmp_path / "paper"), "--window", "2"])
+    got = json.loads((tmp_path / "paper" / "paper_report.json").read_text())
+    assert got["fig5_gains"]["before"] == pytest.approx(list(TAGA_GAINS))
+    assert got["runs"][0]["seed"] == summary["seed"] and got["runs"][0]["episodes"] == 4
+    assert (tmp_path / "paper" / "fig4_learning.png").is_file()
+    assert (tmp_path / "paper" / "fig5_gait_after.png").is_file()
     del summary["anytime"]
     (run / "summary.json").write_text(json.dumps(summary))
     with pytest.raises(RunFolderError, match="no budget marks"):
@@ -137,3 +154,32 @@ def test_the_report_gives_each_marks_success_and_the_wall_per_run():
     md = markdown({"baseline": "m", "methods": {"m": row}, "taga": taga, "backend": "native"})
     assert "| method | 1,250 s | 15,000 s | wall per run, s |" in md
     assert "| m | 0.25 [0.00, 0.75] | 0.50 [0.00, 1.00] | 20 |" in md
+
+
+def test_the_paper_report_finds_its_milestones_in_hand_made_episodes():
+    """paper_report.course on a hand-made run of 8 episodes (5 s each at most): the first
+    whole episode under 1 m is the first run in place, the first passed walk test the first
+    walk; after it one test of two passes, and the running mean distance (window 1) falls
+    below half its best once (episode 6), then recovers (episode 7)."""
+    import numpy as np
+
+    from cpgrl.recipes.paper_report import PAPER_GAINS, course
+
+    nan = np.nan
+    ep = {"episode": np.arange(8.0),
+          "episode_length_s": np.array([0.3, 5.0, 5.0, 5.0, 5.0, 5.0, 5.0, 5.0]),
+          "fell": np.array([1, 1, 0, 0, 0, 0, 0, 0.0]),  # episode 1 fell at its last step
+          "distance_m": np.array([0.1, 0.5, 2.0, 0.4, 6.0, 6.0, 1.0, 5.0]),
+          "eval_walks": np.array([nan, nan, nan, 0, 1, nan, 0, 1])}  # fmt: skip
+    c = course(ep, episode_s=5.0, in_place_m=1.0, window=1)
+    # counted as summary.json counts episodes_to_walk: the episodes trained, that one included
+    assert c["first_whole_episode"] == 3 and c["first_in_place"] == 4 and c["first_walk"] == 5
+    assert c["walk_tests_after_first_walk"] == {"passed": 1, "of": 2}
+    assert c["collapses_after_first_walk"] == 1
+    assert c["final_distance_mean_m"] == 5.0 and c["whole_episodes"] == 6
+    assert c["whole_episode_distance_m"] == [0.4, 6.0]
+    assert c["length_first_1000_s"] == pytest.approx((0.3 + 7 * 5.0) / 8)
+    never = course({**ep, "eval_walks": np.full(8, nan)}, 5.0, 1.0, 1)
+    assert never["first_walk"] is None and never["collapses_after_first_walk"] is None
+    # the paper's learned gains in this model's form: x10, a5's sign flipped (taga_biped.md)
+    assert PAPER_GAINS[4] == -1.1 and PAPER_GAINS[0] == 10.0
