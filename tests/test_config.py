@@ -193,5 +193,6 @@ def test_the_paper_preset_is_the_paper_as_written():
                                    "action_flexor"] and cfg.critic.in_dim == 24 + 11 + 6  # fmt: skip
     assert cfg.algo.nstep == 1 and cfg.algo.update.kind == "dq_du" and cfg.algo.update.at == "executed"
     assert cfg.algo.update.optimizer == "sgd" and cfg.algo.exploration.kind == "action"
+    assert cfg.algo.update.lr == 0.1  # the step screen's choice (docs/paper.md)
     other = config.to_dataclass(load("train", ["algo=paper", "critic=ngnet_reduced"]))
     assert other.critic.features[-1] == "action_delta_flexor" and other.algo.nstep == 1
