@@ -1,7 +1,7 @@
 """Where the CPG-actor-critic's first episodes go: how well its actor step points uphill.
 
     python benchmarks/gradient_quality.py [--seeds 0 1 2] [--episodes 600] [--every 25]
-        [--signal dq_du|advantage]
+        [--signal dq_du|advantage] [--learner default|paper]
 
 Trains the CPG-actor-critic on the native backend and, every ``--every`` episodes,
 compares the direction of its actor gradient on that episode (``sum_t dQ/du . du/da``
@@ -12,8 +12,13 @@ length and the return gradient's norm are logged. The same probe episode also gi
 likelihood-ratio direction (``algo/update=advantage``: the critic's n-step
 advantage times the exploration's score) and its cosine (``cosine_advantage``), so the
 two signals are compared on the same critic and the same episode; ``--signal`` picks
-which of them trains the learner. The last stdout line is one JSON object with the
-per-seed rows and the mean cosines per stretch of 100 episodes.
+which of them trains the learner. The probe episode is held out (its own noise; the
+critic never trains on it): ``q_r2`` is the R^2 of the critic's Q(z_t) against the
+episode's measured discounted return from t (bootstrapped with Q past a 5 s end, zero
+after a fall), over its steps. ``--learner paper``: the 2002 paper's learner as
+``algo=paper`` composes it (41 inputs with u itself, the one-step target, SGD at
+``--lr``) instead of the default (19 inputs, 10-step target, Adam). The last stdout line
+is one JSON object with the per-seed rows and the means per stretch of 100 episodes.
 """
 
 from __future__ import annotations
@@ -59,11 +64,33 @@ def _ascent(actor, loss) -> np.ndarray:
     return g
 
 
-def run(seed: int, episodes: int, every: int, lr: float, signal: str = "dq_du") -> list[dict]:
+# the 2002 paper's critic input (conf/critic/ngnet_paper.yaml) and the learner's keys that
+# algo=paper sets (conf/algo/paper.yaml)
+PAPER_FEATURES = ["cpg_u", "cpg_v", "hip_z", "hip_vel", "theta", "dtheta", "action_flexor"]
+
+
+def measured_return(r: torch.Tensor, q_end: float, gamma: float) -> torch.Tensor:
+    """The discounted return from each step t of one episode, ``q_end`` past its end."""
+    g, acc = torch.empty_like(r), q_end
+    for t in range(len(r) - 1, -1, -1):
+        acc = float(r[t]) + gamma * acc
+        g[t] = acc
+    return g
+
+
+def r2(q: np.ndarray, g: np.ndarray) -> float:
+    """R^2 of predictions ``q`` against measurements ``g``."""
+    return round(float(1.0 - ((q - g) ** 2).sum() / max(((g - g.mean()) ** 2).sum(), 1e-30)), 3)
+
+
+def run(seed: int, episodes: int, every: int, lr: float, signal: str = "dq_du",
+        learner: str = "default") -> list[dict]:  # fmt: skip
     cfg = VirtualEnvConfig(backend="native")
-    algo = AlgoConfig(episodes=0 + every, update={"kind": signal, "lr": lr}, eval_every=10**9,
-                      eval_min_gap=10**9)  # fmt: skip
-    state = build(cfg, CPGConfig(), ActorConfig(seed=seed), CriticConfig(), algo, seed)
+    update = {"kind": signal, "lr": lr} | ({"optimizer": "sgd"} if learner == "paper" else {})
+    algo = AlgoConfig(episodes=0 + every, update=update, eval_every=10**9, eval_min_gap=10**9,
+                      **({"nstep": 1} if learner == "paper" else {}))  # fmt: skip
+    critic = CriticConfig(features=PAPER_FEATURES) if learner == "paper" else CriticConfig()
+    state = build(cfg, CPGConfig(), ActorConfig(seed=seed), critic, algo, seed)
     fd_env = VirtualBipedEnv(cfg, batch_size=(16,))
     probe_env = VirtualBipedEnv(cfg)  # the probe's own env and noise: training is untouched
     probe = exploration_policy(state.actor, FlexorNoise(algo.exploration.sigma, seed=10**6 + seed))
@@ -80,15 +107,21 @@ def run(seed: int, episodes: int, every: int, lr: float, signal: str = "dq_du") 
             last = td[-1]["next"]
             boot = None if bool(last["terminated"]) else probe(last.clone())
         nstep_advantage(state.critic, td, boot, algo.gamma, algo.nstep)
+        with torch.no_grad():
+            q = state.critic.q(td).double().reshape(-1)
+            end = 0.0 if bool(last["terminated"]) else float(state.critic.q(boot[None]).double()[0])
+        g_meas = measured_return(td["next", "reward"].double().reshape(-1), end, algo.gamma)
         g_actor = _ascent(state.actor, loss_fn(td))  # the critic's dQ/du direction
         g_adv = _ascent(state.actor, adv_fn(td))  # the likelihood-ratio direction
         g_true = true_gradient(fd_env, state.actor.gains.detach().double().numpy())
         rows.append({"seed": seed, "episode": state.episode, "cosine": _cosine(g_actor, g_true),
                      "cosine_advantage": _cosine(g_adv, g_true),
+                     "q_r2": r2(q.numpy(), g_meas.numpy()),
                      "true_gradient_norm": round(float(np.linalg.norm(g_true)), 3),
                      "td_error": round(m["td_error"], 4), "units": m["units"],
                      "episode_length_s": m["episode_length_s"]})  # fmt: skip
         print(rows[-1], flush=True)
+        rows[-1]["_q"], rows[-1]["_g"] = q.numpy(), g_meas.numpy()  # pooled per stretch in main
     return rows
 
 
@@ -104,10 +137,21 @@ def main() -> None:
         default="dq_du",
         help="the actor update that trains the learner (algo/update)",
     )
+    ap.add_argument("--learner", choices=["default", "paper"], default="default")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    rows = [r for s in args.seeds for r in run(s, args.episodes, args.every, args.lr, args.signal)]
-    out = {"signal": args.signal}
+    rows = [r for s in args.seeds
+            for r in run(s, args.episodes, args.every, args.lr, args.signal, args.learner)]  # fmt: skip
+    out = {"signal": args.signal, "learner": args.learner, "lr": args.lr}
+    pooled = {}
+    for row in rows:  # the critic's R^2 over every held-out step of a stretch of 100 episodes
+        k = (row["episode"] - 1) // 100
+        q, g = row.pop("_q"), row.pop("_g")
+        pooled.setdefault(k, ([], []))[0].append(q)
+        pooled[k][1].append(g)
+    out["q_r2_pooled_per_100_episodes"] = {
+        f"{100 * k}-{100 * (k + 1)}": r2(np.concatenate(v[0]), np.concatenate(v[1]))
+        for k, v in sorted(pooled.items())}  # fmt: skip
     for key in ("cosine", "cosine_advantage"):
         stretches = {}
         for r in rows:

@@ -90,8 +90,10 @@ class CriticConfig:
             their exploration parts ``action_delta_flexor`` / ``action_delta`` (u - pi(S),
             the default: the deterministic part of u is a function of the state features,
             so a critic regressing on u can trade its coefficient against the state's;
-            through the noise alone dQ/du is identified. Measured with two seeds, the
-            raw u learned as fast: docs/learning.md). The default is the reduced input
+            through the noise alone dQ/du is identified. With the raw u the default
+            learner walked on 1 of 5 tuning seeds against 5 of 5: the departures table of
+            docs/paper.md; an earlier two-seed measurement had found it as fast). The
+            default is the reduced input
             of body state, contacts and action (19 dims), which learned faster than the
             paper's full 41-dim input with the CPG state (docs/learning.md).
         ngnet: the :class:`NGnetConfig`.
