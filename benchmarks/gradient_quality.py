@@ -130,7 +130,9 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--episodes", type=int, default=600)
     ap.add_argument("--every", type=int, default=25)
-    ap.add_argument("--lr", type=float, default=AlgoConfig().update.lr)  # dq_du's and advantage's
+    ap.add_argument("--lr", type=float, default=None,
+                    help="the actor's step (default: the learner's own, 0.03 for the default, "
+                         "0.1 for algo=paper)")  # fmt: skip
     ap.add_argument(
         "--signal",
         choices=["dq_du", "advantage"],
@@ -139,6 +141,8 @@ def main() -> None:
     )
     ap.add_argument("--learner", choices=["default", "paper"], default="default")
     args = ap.parse_args()
+    if args.lr is None:
+        args.lr = 0.1 if args.learner == "paper" else AlgoConfig().update.lr  # conf/algo/paper.yaml's
     torch.set_num_threads(1)
     rows = [r for s in args.seeds
             for r in run(s, args.episodes, args.every, args.lr, args.signal, args.learner)]  # fmt: skip

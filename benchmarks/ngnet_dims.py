@@ -62,14 +62,24 @@ def main() -> None:
     ap.add_argument("--init-width", type=float, default=0.1)
     ap.add_argument("--production", default=NGnetConfig.production)
     ap.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE",
-                    help="other NGnetConfig keys (numbers)")  # fmt: skip
+                    help="other NGnetConfig keys")  # fmt: skip
     args = ap.parse_args()
     overrides = {}
     for kv in args.set:
         key, sep, value = kv.partition("=")
         if not sep or key not in NGnetConfig.__dataclass_fields__:
             ap.error(f"--set {kv!r}: give KEY=VALUE with KEY an NGnetConfig field")
-        overrides[key] = type(getattr(NGnetConfig(), key))(value)
+        if key in ("init_width", "production"):
+            ap.error(f"--set {key}: use --{key.replace('_', '-')}")
+        kind = type(getattr(NGnetConfig(), key))
+        try:
+            overrides[key] = {"true": True, "false": False}[value.lower()] if kind is bool else kind(value)
+        except (KeyError, ValueError):
+            ap.error(f"--set {kv!r}: {key} takes a {kind.__name__}")
+        try:
+            NGnetConfig(**overrides)
+        except ValueError as e:
+            ap.error(f"--set {kv!r}: {e}")
     rows = [run(d, args.samples, args.init_width, args.production, **overrides) for d in args.dims]
     for r in rows:
         print(r)

@@ -13,8 +13,10 @@ declare -A ROWS=(
   [sgd]="algo.update.optimizer=sgd algo.update.lr=0.1"
   [paper]="algo=paper algo.update.lr=0.1"
 )
+set -f  # the overrides hold brackets: no globbing of them
 for row in "${@:-default nstep1 critic_paper_state critic_u_itself sgd paper}"; do
   for r in $row; do
+    [[ -v "ROWS[$r]" ]] || { echo "unknown row $r (one of: ${!ROWS[*]})" >&2; exit 2; }
     # shellcheck disable=SC2086
     python experiments/train.py -m experiment=paper_departures ${ROWS[$r]} resume=auto \
       "hydra.sweep.dir=multirun/paper/departures/$r"

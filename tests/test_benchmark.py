@@ -181,5 +181,15 @@ def test_the_paper_report_finds_its_milestones_in_hand_made_episodes():
     assert c["length_first_1000_s"] == pytest.approx((0.3 + 7 * 5.0) / 8)
     never = course({**ep, "eval_walks": np.full(8, nan)}, 5.0, 1.0, 1)
     assert never["first_walk"] is None and never["collapses_after_first_walk"] is None
-    # the paper's learned gains in this model's form: x10, a5's sign flipped (taga_biped.md)
-    assert PAPER_GAINS[4] == -1.1 and PAPER_GAINS[0] == 10.0
+    # the paper's scale to this model's: the paper quotes Taga's hand-tuned gains as
+    # (0.15, 0.10, 0.15, 0.15, 0.30, 0.15, 0.30, 0.15) (docs/spec/taga_biped.md section 4)
+    from cpgrl.cpg.matsuoka import TAGA_GAINS
+    from cpgrl.recipes.paper_report import gains_run_by, model_scale
+
+    assert model_scale((0.15, 0.10, 0.15, 0.15, 0.30, 0.15, 0.30, 0.15)) == TAGA_GAINS
+    assert PAPER_GAINS == model_scale((1.00, -0.31, 1.00, 0.65, 0.11, 0.25, 1.00, 0.49))
+    # a row's gains are after its episode's update: episode 4 (row 3) ran with row 2's
+    gains = {f"a{i}": np.arange(8.0) * 10 + i for i in range(1, 9)}
+    start = [-1.0] * 8
+    assert gains_run_by(gains, 4, start) == [20.0 + i for i in range(1, 9)]
+    assert gains_run_by(gains, 1, start) == start

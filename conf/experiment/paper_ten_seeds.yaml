@@ -4,7 +4,7 @@
 # seeds 0-9, two jobs side by side. The budget marks go on past the benchmark's last
 # (15,000 s) so that the run reaches its 10,000th episode: experiments/benchmark.py reads it
 # at the benchmark's marks, or at these with --marks 250 500 1000 2000 3000 6000 12000.
-#   python experiments/train.py -m experiment=paper_ten_seeds algo.update.lr=<the screen's>
+#   python experiments/train.py -m experiment=paper_ten_seeds   # (the preset's step: the screen's 0.1)
 defaults:
   - override /algo: paper
   - override /hydra/launcher: joblib

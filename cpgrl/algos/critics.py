@@ -92,7 +92,8 @@ class CriticConfig:
             so a critic regressing on u can trade its coefficient against the state's;
             through the noise alone dQ/du is identified. With the raw u the default
             learner walked on 1 of 5 tuning seeds against 5 of 5: the departures table of
-            docs/paper.md; an earlier two-seed measurement had found it as fast). The
+            docs/paper.md; this docstring had said, citing two seeds, that it learned as
+            fast). The
             default is the reduced input
             of body state, contacts and action (19 dims), which learned faster than the
             paper's full 41-dim input with the CPG state (docs/learning.md).

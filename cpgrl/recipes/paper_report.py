@@ -9,7 +9,7 @@ number of episodes trained when it is first seen, as ``summary.json``'s
 ``episodes_to_walk`` counts them): the first episode that **runs in place** (an episode that lasts its whole length without a fall and covers
 less than ``--in-place-m`` of ground: the body stands or steps on the spot), the first
 **walk** (the first walk test passed), the walk tests passed after it (how "rather
-unstable" the learning is: a stable learner keeps passing them), the episodes whose
+unstable" the learning is: a stable learner keeps passing them), how many times the
 running mean distance (``--window``) falls below half of its best so far after the first
 walk (**collapses**), the whole episodes without a fall and the distance they cover, the
 mean episode length over the first and the last 1000 episodes, the result's and the final
@@ -38,10 +38,15 @@ from cpgrl import runs
 from cpgrl.recipes.runfolder import dumps
 from cpgrl.recipes.summarize import runs_in
 
-# The paper's learned gains a = (1.00, -0.31, 1.00, 0.65, 0.11, 0.25, 1.00, 0.49) in this
-# model's form (docs/spec/taga_biped.md section 4): ten times the paper's numbers, a5 with
-# the opposite sign (the paper quotes Taga's a5 as +0.30, this model's form has -3.0).
-PAPER_GAINS = (10.0, -3.1, 10.0, 6.5, -1.1, 2.5, 10.0, 4.9)
+def model_scale(paper_a) -> tuple[float, ...]:
+    """Gains quoted by the 2002 paper in this model's form (docs/spec/taga_biped.md section
+    4): ten times the paper's numbers, a5 with the opposite sign (the paper quotes Taga's
+    a5 as +0.30, this model's form has -3.0)."""
+    return tuple(round(10.0 * a * (-1.0 if i == 4 else 1.0), 6) for i, a in enumerate(paper_a))
+
+
+# the paper's learned gains a = (1.00, -0.31, 1.00, 0.65, 0.11, 0.25, 1.00, 0.49)
+PAPER_GAINS = model_scale((1.00, -0.31, 1.00, 0.65, 0.11, 0.25, 1.00, 0.49))
 GAIN_KEYS = tuple(f"a{i}" for i in range(1, 9))
 
 
@@ -88,7 +93,16 @@ def course(episodes: dict[str, np.ndarray], episode_s: float, in_place_m: float 
             "final_distance_mean_m": float(np.mean(episodes["distance_m"][-window:]))}  # fmt: skip
 
 
+def gains_run_by(episodes: dict[str, np.ndarray], count: int, start: list[float]) -> list[float]:
+    """The gains episode number ``count`` (1-based, as :func:`course` counts) ran with: a
+    row's gains are written after that episode's update, so they are the previous row's,
+    or ``start`` for the first episode."""
+    row = count - 1
+    return list(start) if row == 0 else [float(episodes[k][row - 1]) for k in GAIN_KEYS]
+
+
 def read_run(run: Path, in_place_m: float, window: int) -> dict:
+    from cpgrl.cpg.feedback import FeedbackActor
     from cpgrl.config import TrainRunConfig
     from cpgrl.viz.curves import read_episodes
 
@@ -97,8 +111,10 @@ def read_run(run: Path, in_place_m: float, window: int) -> dict:
     ep = read_episodes(run / "episodes.csv")
     c = course(ep, cfg.env.episode_s, in_place_m, window)
     i = c["first_in_place"]
+    start = FeedbackActor(cfg.actor).gains.detach().tolist()  # its seeded initial gains
     return {"run": str(run), "seed": summary.get("seed"), "config": cfg, "episodes_data": ep,
-            **c, "in_place_gains": None if i is None else [float(ep[k][i]) for k in GAIN_KEYS],
+            **c, "start_gains": start,
+            "in_place_gains": None if i is None else gains_run_by(ep, i, start),
             "result_gains": summary.get("result_gains"), "final_gains": summary.get("final_gains"),
             "result_episode": summary.get("result_episode")}  # fmt: skip
 
@@ -112,16 +128,18 @@ def fig4(rows: list[dict], draw: dict, path: Path, window: int) -> None:
     from cpgrl.viz.curves import smooth
 
     fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
-    n = min(r["episodes"] for r in rows)
+    n = max(r["episodes"] for r in rows)  # runs of different lengths: NaN past a run's end
     for ax, key, label in zip(axes, ("return", "distance_m", "episode_length_s"),
                               ("return", "distance walked (m)", "episode length (s)")):  # fmt: skip
         ax.plot(np.arange(1, draw["episodes"] + 1), draw["episodes_data"][key], color="0.7",
                 lw=0.4, label=f"seed {draw['seed']}, per episode")  # fmt: skip
-        m = np.stack([smooth(r["episodes_data"][key][:n], window) for r in rows])
+        m = np.full((len(rows), n), np.nan)
+        for j, r in enumerate(rows):
+            m[j, :r["episodes"]] = smooth(r["episodes_data"][key], window)
         x = np.arange(1, n + 1)
-        ax.fill_between(x, m.min(0), m.max(0), color="tab:blue", alpha=0.2,
-                        label=f"range over {len(rows)} seeds (mean of {window})")  # fmt: skip
-        ax.plot(x, np.median(m, 0), color="tab:blue", lw=1.2, label="median over seeds")
+        ax.fill_between(x, np.nanmin(m, 0), np.nanmax(m, 0), color="tab:blue", alpha=0.2,
+                        label=f"range over the seeds still running (mean of {window})")  # fmt: skip
+        ax.plot(x, np.nanmedian(m, 0), color="tab:blue", lw=1.2, label="median over them")
         ax.set_ylabel(label)
     axes[0].legend(fontsize=7, loc="upper left")
     axes[-1].set_xlabel("episode")
@@ -139,10 +157,11 @@ def fig5(draw: dict, out: Path) -> dict:
     from cpgrl.viz.gait import stick_figure
 
     cfg = draw["config"]
-    start = FeedbackActor(cfg.actor).gains.detach().tolist()  # its seeded initial gains
-    stages = {"before": start, "in_place": draw["in_place_gains"], "after": draw["final_gains"]}
+    stages = {"before": draw["start_gains"], "in_place": draw["in_place_gains"],
+              "after": draw["final_gains"]}  # fmt: skip
     for name, g in stages.items():
         if g is None:
+            (out / f"fig5_gait_{name}.png").unlink(missing_ok=True)  # no stale figure of it
             continue
         actor = FeedbackActor(ActorConfig(gains=g))
         traj = rollout_controller(cfg.env, cfg.cpg, actor, cfg.env.episode_s, seed=cfg.seed)
@@ -157,13 +176,13 @@ def _med(xs):
     return statistics.median(xs) if xs else None
 
 
-def markdown(rows: list[dict]) -> str:
+def markdown(rows: list[dict], window: int = 100) -> str:
     def g(v):
         return "-" if v is None else "(" + ", ".join(f"{x:.1f}" for x in v) + ")"
 
     lines = ["| seed | first run in place | first walk | walk tests passed after it | collapses | "
              "whole episodes without a fall (their distance, m) | mean episode length, first / "
-             "last 1000 episodes (s) | mean distance, last 100 episodes (m) | result gains | "
+             f"last 1000 episodes (s) | mean distance, last {window} episodes (m) | result gains | "
              "final gains |", "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in rows:
         w = r["walk_tests_after_first_walk"]
@@ -207,7 +226,7 @@ def main(argv: list[str] | None = None) -> None:
     a.out.mkdir(parents=True, exist_ok=True)
     fig4(rows, draw, a.out / "fig4_learning.png", a.window)
     stages = fig5(draw, a.out)
-    md = markdown(rows)
+    md = markdown(rows, a.window)
     (a.out / "paper_report.md").write_text(md)
     keep = [{k: v for k, v in r.items() if k not in ("config", "episodes_data")} for r in rows]
     res = {"runs": keep, "paper_gains": list(PAPER_GAINS), "draw_seed": draw_seed,
