@@ -16,8 +16,8 @@ which of them trains the learner. The probe episode is held out (its own noise; 
 critic never trains on it): ``q_r2`` is the R^2 of the critic's Q(z_t) against the
 episode's measured discounted return from t (bootstrapped with Q past a 5 s end, zero
 after a fall), over its steps. ``--learner paper``: the 2002 paper's learner as
-``algo=paper`` composes it (41 inputs with u itself, the one-step target, SGD at
-``--lr``) instead of the default (19 inputs, 10-step target, Adam). The last stdout line
+``algo=paper`` composes it (41 inputs with u itself, the one-step target, SGD at its
+step or ``--lr``) instead of the default (19 inputs, 10-step target, Adam). The last stdout line
 is one JSON object with the per-seed rows and the means per stretch of 100 episodes.
 """
 
@@ -39,7 +39,7 @@ from cpgrl.algos.cpg_ac import (
     nstep_advantage,
     train,
 )
-from cpgrl.algos.critics import CriticConfig
+from cpgrl.algos.critics import nstep_target
 from cpgrl.baselines.cmaes import population_returns
 from cpgrl.cpg.feedback import ActorConfig
 from cpgrl.cpg.network import CPGConfig
@@ -64,18 +64,17 @@ def _ascent(actor, loss) -> np.ndarray:
     return g
 
 
-# the 2002 paper's critic input (conf/critic/ngnet_paper.yaml) and the learner's keys that
-# algo=paper sets (conf/algo/paper.yaml)
-PAPER_FEATURES = ["cpg_u", "cpg_v", "hip_z", "hip_vel", "theta", "dtheta", "action_flexor"]
+def preset(learner: str):
+    """The learner's ``(algo, critic)`` configs as ``train.py`` composes them: the default
+    or ``algo=paper`` (conf/algo/paper.yaml: its critic, target, optimiser and step)."""
+    from hydra import compose, initialize_config_module
 
+    from cpgrl.config import register_configs, to_dataclass
 
-def measured_return(r: torch.Tensor, q_end: float, gamma: float) -> torch.Tensor:
-    """The discounted return from each step t of one episode, ``q_end`` past its end."""
-    g, acc = torch.empty_like(r), q_end
-    for t in range(len(r) - 1, -1, -1):
-        acc = float(r[t]) + gamma * acc
-        g[t] = acc
-    return g
+    register_configs()
+    with initialize_config_module(version_base="1.3", config_module="cpgrl.conf"):
+        cfg = to_dataclass(compose("train", overrides=["algo=paper"] if learner == "paper" else []))
+    return cfg.algo, cfg.critic
 
 
 def r2(q: np.ndarray, g: np.ndarray) -> float:
@@ -86,10 +85,10 @@ def r2(q: np.ndarray, g: np.ndarray) -> float:
 def run(seed: int, episodes: int, every: int, lr: float, signal: str = "dq_du",
         learner: str = "default") -> list[dict]:  # fmt: skip
     cfg = VirtualEnvConfig(backend="native")
-    update = {"kind": signal, "lr": lr} | ({"optimizer": "sgd"} if learner == "paper" else {})
-    algo = AlgoConfig(episodes=0 + every, update=update, eval_every=10**9, eval_min_gap=10**9,
-                      **({"nstep": 1} if learner == "paper" else {}))  # fmt: skip
-    critic = CriticConfig(features=PAPER_FEATURES) if learner == "paper" else CriticConfig()
+    own, critic = preset(learner)
+    update = {"kind": signal, "lr": lr, "optimizer": own.update.optimizer}
+    algo = AlgoConfig(episodes=0 + every, update=update, nstep=own.nstep, eval_every=10**9,
+                      eval_min_gap=10**9)  # fmt: skip
     state = build(cfg, CPGConfig(), ActorConfig(seed=seed), critic, algo, seed)
     fd_env = VirtualBipedEnv(cfg, batch_size=(16,))
     probe_env = VirtualBipedEnv(cfg)  # the probe's own env and noise: training is untouched
@@ -110,7 +109,10 @@ def run(seed: int, episodes: int, every: int, lr: float, signal: str = "dq_du",
         with torch.no_grad():
             q = state.critic.q(td).double().reshape(-1)
             end = 0.0 if bool(last["terminated"]) else float(state.critic.q(boot[None]).double()[0])
-        g_meas = measured_return(td["next", "reward"].double().reshape(-1), end, algo.gamma)
+        r = td["next", "reward"].double().reshape(-1)  # the return to the end, Q past it
+        powers = algo.gamma ** torch.arange(len(r), dtype=torch.float64)
+        g_meas = torch.stack([nstep_target(r, t, len(r), algo.gamma, powers, end)
+                              for t in range(len(r))])  # fmt: skip
         g_actor = _ascent(state.actor, loss_fn(td))  # the critic's dQ/du direction
         g_adv = _ascent(state.actor, adv_fn(td))  # the likelihood-ratio direction
         g_true = true_gradient(fd_env, state.actor.gains.detach().double().numpy())
@@ -131,8 +133,7 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=600)
     ap.add_argument("--every", type=int, default=25)
     ap.add_argument("--lr", type=float, default=None,
-                    help="the actor's step (default: the learner's own, 0.03 for the default, "
-                         "0.1 for algo=paper)")  # fmt: skip
+                    help="the actor's step (default: the learner's own preset's)")  # fmt: skip
     ap.add_argument(
         "--signal",
         choices=["dq_du", "advantage"],
@@ -142,7 +143,7 @@ def main() -> None:
     ap.add_argument("--learner", choices=["default", "paper"], default="default")
     args = ap.parse_args()
     if args.lr is None:
-        args.lr = 0.1 if args.learner == "paper" else AlgoConfig().update.lr  # conf/algo/paper.yaml's
+        args.lr = preset(args.learner)[0].update.lr
     torch.set_num_threads(1)
     rows = [r for s in args.seeds
             for r in run(s, args.episodes, args.every, args.lr, args.signal, args.learner)]  # fmt: skip

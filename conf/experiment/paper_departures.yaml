@@ -1,19 +1,14 @@
 # @package _global_
 # The departures table of docs/paper.md (issue 36): the default learner with one of its
 # departures from the paper undone per row, on the tuning seeds 100-104, the benchmark's
-# whole budget (as experiment=benchmark), one job; name each row's folder:
+# whole budget (experiment=benchmark's run), one job; name each row's folder:
 #   python experiments/train.py -m experiment=paper_departures algo.nstep=1 \
 #     hydra.sweep.dir=multirun/paper/departures/nstep1
 # (benchmarks/paper_departures.sh runs every row)
 defaults:
+  - benchmark
   - override /hydra/launcher: joblib
-env:
-  backend: native
-algo:
-  episodes: 100000
-  stop_when_settled: false
-video:
-  enabled: false
+  - _self_
 hydra:
   launcher:
     n_jobs: 1
