@@ -32,6 +32,7 @@ from cpgrl.gait import WalkCriterion
 from cpgrl.protocol import ProtocolConfig, run_trials
 
 REPORT_FILE = "report.json"
+PPO_METHODS = ("ppo_torque", "ppo_virtual", "cpg_ppo")  # read through their policy.pt
 NEVER = 2.0  # a run with no robust result: this many times the last mark, for the bootstrap
 REPS = 5000  # bootstrap resamples
 
@@ -70,7 +71,11 @@ def report_run(run: str | Path, protocol: ProtocolConfig | None = None,
         raise runs.RunFolderError(f"{run}: no budget marks in summary.json (a run from before "
                                   "the benchmark protocol, or not a CPG-controller run)")  # fmt: skip
     method = summary.get("method", "?")
-    saved = runs.run_config(run, getattr(cpgrl.config, runs.SCHEMAS[method]))
+    ppo = method in PPO_METHODS
+    schema = "PPORunConfig" if ppo else runs.SCHEMAS.get(method)
+    if schema is None:
+        raise runs.RunFolderError(f"{run}: method {method!r} has no benchmark reader")
+    saved = runs.run_config(run, getattr(cpgrl.config, schema))
     check_run_protocol(run, saved.protocol, protocol)
     env = saved.env if backend is None else dataclasses.replace(saved.env, backend=backend)
     if trial_set not in ("report", "selection"):
@@ -88,17 +93,27 @@ def report_run(run: str | Path, protocol: ProtocolConfig | None = None,
                 return old
         except (OSError, json.JSONDecodeError):
             pass  # a damaged report is run again
-    make_env = controller_env_factory(env, saved.cpg)
+    if ppo:
+        from cpgrl.baselines.ppo import load_result_policies, policy_env_factory
+
+        policies = load_result_policies(run, env)
+    else:
+        make_env = controller_env_factory(env, saved.cpg)
     cache: dict[str, dict] = {}
     marks = []
     for row in anytime:
         c = row["controller"]
         rep = None
         if c is not None:
-            tag = json.dumps([c["gains"], c["w_act"]])
+            tag = c["policy"] if ppo else json.dumps([c["gains"], c["w_act"]])
             if tag not in cache:
-                actor = FeedbackActor(ActorConfig(gains=c["gains"], w_act=c["w_act"]))
-                r = run_trials(make_env, make_actor_module(actor), protocol, criterion, trial_set)
+                if ppo:
+                    p = policies[tag]
+                    r = run_trials(policy_env_factory(p), p.actor, protocol, criterion, trial_set)
+                else:
+                    actor = FeedbackActor(ActorConfig(gains=c["gains"], w_act=c["w_act"]))
+                    r = run_trials(make_env, make_actor_module(actor), protocol, criterion,
+                                   trial_set)  # fmt: skip
                 cache[tag] = {k: v for k, v in r.items() if k != "per_trial"} | {
                     "failed": [t for t in r["per_trial"] if not t["passed"]]}
             rep = cache[tag]

@@ -212,6 +212,7 @@ class PPORunConfig:
     ppo: PPOConfig = field(default_factory=PPOConfig)
     criterion: WalkCriterion = field(default_factory=WalkCriterion)
     evaluation: EvalConfig = field(default_factory=EvalConfig)
+    protocol: ProtocolConfig = field(default_factory=ProtocolConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     video: VideoConfig = field(default_factory=lambda: VideoConfig(enabled=False))
     seed: int = 0

@@ -279,13 +279,19 @@ def controller_env_factory(env_config: VirtualEnvConfig, cpg_config: CPGConfig):
             cfg, cpg_config, batch_size=(len(per_env),) if len(per_env) > 1 else ()
         )
         env.set_perturbations([[*cfg.perturbations, *ps] for ps in per_env])
-        if starts is not None and any(s is not None for s in starts):
-            from cpgrl.envs.body import REFERENCE_Q0
-
-            env.set_start_states([(REFERENCE_Q0, (0.0,) * 6) if s is None else s for s in starts])
+        set_starts(env, starts)
         return env
 
     return make_env
+
+
+def set_starts(env, starts) -> None:
+    """Each sub-env of the biped env ``env`` starts from its ``(q, dq)`` of ``starts``
+    (an entry None: the reference start; ``starts`` None or all None: nothing set)."""
+    if starts is not None and any(s is not None for s in starts):
+        from cpgrl.envs.body import REFERENCE_Q0
+
+        env.set_start_states([(REFERENCE_Q0, (0.0,) * 6) if s is None else s for s in starts])
 
 
 def evaluate_controller(env_config: VirtualEnvConfig, cpg_config: CPGConfig, actor: FeedbackActor,

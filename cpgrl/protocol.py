@@ -390,22 +390,34 @@ class ResultTracker:
                 "gains": [float(g) for g in r["actor"]["gains"]],
                 "w_act": w.tolist() if bool(w.abs().sum() > 0) else None}  # fmt: skip
 
-    def track(self, state, actor, ev: dict, first: bool, ep: int, m: dict, ledger: Ledger) -> None:
+    def select(self, actor, ev: dict) -> dict:
+        """The selection set on ``actor`` (its walk test ``ev`` already run)."""
+        return controller_trials(self.env_config, self.cpg_config, actor, self.protocol,
+                                 self.criterion, "selection", walk=ev)  # fmt: skip
+
+    def snapshot(self, actor) -> dict:
+        """What a kept result holds of ``actor`` (a copy)."""
+        return actor_copy(actor)
+
+    def track(self, state, actor, ev: dict, first: bool, ep: int, m: dict, ledger: Ledger,
+              due: bool | None = None) -> None:  # fmt: skip
         """After the walk test ``ev`` (its metrics) of ``actor`` after episode ``ep``
         (``first``: the method's first pass): rank it, keep it if it beats the result,
         count how long a walking result has held. Writes ``select_fraction`` and
-        ``result_episode`` into the episode's metrics ``m``."""
+        ``result_episode`` into the episode's metrics ``m``. ``due``: whether this walk
+        test is one the selection set may run at (None: the ``every`` rule on ``ep``)."""
         if ledger.exhausted:  # past the budget's last mark: nothing more is spent or picked
             return
         res = state.result
         walking_result = res is not None and res["score"][0] == 1
         if ev["walks"]:
-            due = first or not walking_result or (ep + 1) % self.every < self.batch
+            if due is None:
+                due = (ep + 1) % self.every < self.batch
+            due = first or not walking_result or due
             if not due:  # a walking controller, but not ranked this time
                 self._held(state, ep)
                 return
-            sel = controller_trials(self.env_config, self.cpg_config, actor, self.protocol,
-                                    self.criterion, "selection", walk=ev)  # fmt: skip
+            sel = self.select(actor, ev)
             ledger.spend("eval", sel["sim_s"], lambda: self.current(state))
             score = result_score(True, sel["fraction"], ev["distance_m"])
             m["select_fraction"] = sel["fraction"]
@@ -414,7 +426,7 @@ class ResultTracker:
             score = result_score(False, 0.0, ev["time_survived_s"])
             evaluation = None
         if res is None or tuple(score) > tuple(res["score"]):
-            state.result = {"episode": ep + 1, "score": score, "actor": actor_copy(actor),
+            state.result = {"episode": ep + 1, "score": score, "actor": self.snapshot(actor),
                             "evaluation": evaluation}  # fmt: skip
             state.held = 0
             m["result_episode"] = ep + 1

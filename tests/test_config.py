@@ -196,3 +196,31 @@ def test_the_paper_preset_is_the_paper_as_written():
     assert cfg.algo.update.lr == 0.1  # the step screen's choice (docs/paper.md)
     other = config.to_dataclass(load("train", ["algo=paper", "critic=ngnet_reduced"]))
     assert other.critic.features[-1] == "action_delta_flexor" and other.algo.nstep == 1
+
+
+def test_the_ppo_experiments_compose_to_their_stated_setups():
+    """conf/experiment's PPO setups (docs/ppo.md): PPO-torque on the walker MDP and CPG-PPO
+    with a sized step, both under the benchmark protocol with a constant step and the
+    reward scaled; the screens at the benchmark's own marks; the five-seed runs of
+    docs/results.md with marks past their frame budgets, so each ends at its frames."""
+    from cpgrl.config import PPORunConfig
+
+    def ppo_cfg(*overrides):
+        cfg = config.to_dataclass(load("ppo", list(overrides)))
+        assert isinstance(cfg, PPORunConfig)
+        return cfg
+
+    bench = [250, 500, 1000, 2000, 3000]
+    walker = ppo_cfg("experiment=ppo_walker")
+    assert (walker.ppo.env, walker.env.reward.preset, walker.ppo.num_envs) == ("torque", "walker", 64)
+    assert walker.ppo.normalize_reward and not walker.ppo.anneal_lr and walker.ppo.separate_clip
+    assert walker.protocol.budgets_episodes == [*bench, 6000, 10000]
+    screen = ppo_cfg("experiment=screen_ppo", "ppo.n_substeps=20")
+    assert screen.protocol.budgets_episodes == bench and screen.ppo.n_substeps == 20
+    assert screen.ppo.eval_interval(0.02) * 0.02 == pytest.approx(1250)
+    cpg = ppo_cfg("experiment=cpg_ppo")
+    assert (cpg.ppo.env, cpg.env.reward.preset, cpg.ppo.actor_lr, cpg.ppo.lr) == ("cpg", "paper", 0.03, 3e-4)
+    assert cpg.protocol.budgets_episodes == bench and cpg.ppo.normalize_reward
+    assert ppo_cfg("experiment=screen_cpg_ppo", "ppo.actor_lr=0.1").ppo.actor_lr == 0.1
+    five = ppo_cfg("experiment=ppo_five_seeds")
+    assert five.protocol.budgets_s()[-1] > five.ppo.frames * 0.005 + 1000  # 5M frames at 5 ms

@@ -18,6 +18,7 @@ from cpgrl.baselines.ppo import (
     DIAGNOSTICS,
     MirroredNormal,
     PPOConfig,
+    ReturnScale,
     build,
     env_config,
     episode_returns,
@@ -111,6 +112,37 @@ def test_episode_returns_split_each_slot_at_its_dones():
     assert episode_returns(r, d).tolist() == [3.0, 7.0]  # the unfinished slot counts no episode
 
 
+def test_return_scale_divides_by_the_discounted_returns_running_std():
+    """Hand-computed: the discounted returns of each slot, restarted after a done; the
+    running variance over two batches is the variance of all their returns (Chan's
+    update, against numpy on the concatenation, from gymnasium's start count 1e-4)."""
+    import numpy as np
+
+    gamma = 0.5
+    r1 = torch.tensor([[1.0, 1.0, 1.0, 1.0], [2.0, 0.0, 0.0, 4.0]])
+    d1 = torch.tensor([[False, True, False, False], [False, False, False, False]])
+    g1 = np.array([[1.0, 1.5, 1.0, 1.5], [2.0, 1.0, 0.5, 4.25]])  # G_t = r_t + gamma G_{t-1}
+    r2 = torch.tensor([[3.0, 1.0], [0.0, 1.0]])
+    d2 = torch.zeros(2, 2, dtype=torch.bool)
+    g2 = np.array([[3.0, 2.5], [0.0, 1.0]])
+    sc = ReturnScale(gamma)
+    out1 = sc(r1, d1)
+    # the start (count 1e-4, mean 0, var 1) weighs 1e-4 against the batch's 8 returns
+    w = 1e-4
+    allg = g1.ravel()
+    mean = allg.mean() * len(allg) / (len(allg) + w)
+    var = (w * 1.0 + allg.var() * len(allg) + allg.mean() ** 2 * w * len(allg) / (len(allg) + w)) / (len(allg) + w)
+    assert sc.mean == pytest.approx(mean) and sc.var == pytest.approx(var)
+    assert out1.numpy() == pytest.approx(r1.numpy() / np.sqrt(var + 1e-8))
+    sc(r2, d2)
+    both = np.concatenate([g1.ravel(), g2.ravel()])
+    assert sc.count == pytest.approx(len(both) + w)
+    assert sc.var == pytest.approx(both.var(), rel=1e-4)  # the start's weight is 1e-4 of 12
+    again = ReturnScale(gamma)
+    again.load_state_dict(sc.state_dict())
+    assert again(r2, d2).numpy() == pytest.approx(sc(r2, d2).numpy(), rel=1e-4)
+
+
 def test_horizons_set_the_discounts_and_refuse_a_second_setting():
     assert PPOConfig().discounts(0.005) == (0.99, 0.95)
     g, lam = PPOConfig(horizon_s=2.0, gae_horizon_s=0.5).discounts(0.005)
@@ -144,12 +176,14 @@ def test_the_policy_has_its_own_step_and_an_orthogonal_start():
 
 
 def test_the_walk_test_interval_defaults_per_kind_in_simulated_time():
-    """Left unset, the walk-test interval is 300 simulated seconds at the 30 ms frames of
-    ``virtual`` and ``cpg`` and 1,250 simulated seconds at torque's 5 ms; set, it is what
-    was set; a checkpoint interval below 1 is refused before a run starts."""
-    for kind, dt, sim_s in (("torque", 0.005, 1250), ("virtual", 0.03, 300), ("cpg", 0.03, 300)):
-        assert PPOConfig(env=kind).eval_interval * dt == pytest.approx(sim_s)
-        assert PPOConfig(env=kind, eval_every_frames=80).eval_interval == 80
+    """Left unset, the walk-test interval is 300 simulated seconds for ``virtual`` and
+    ``cpg`` and 1,250 for torque, at any control interval (250,000 frames at torque's
+    5 ms, as before; 62,500 at 20 ms); set, it is what was set; a checkpoint interval
+    below 1 is refused before a run starts."""
+    for kind, dt, frames in (("torque", 0.005, 250_000), ("torque", 0.02, 62_500),
+                             ("virtual", 0.03, 10_000), ("cpg", 0.03, 10_000)):  # fmt: skip
+        assert PPOConfig(env=kind).eval_interval(dt) == frames
+        assert PPOConfig(env=kind, eval_every_frames=80).eval_interval(dt) == 80
     with pytest.raises(ValueError, match="checkpoint_every"):
         PPOConfig(checkpoint_every=0)
 
@@ -185,7 +219,8 @@ def test_a_killed_run_resumes_to_the_uninterrupted_one(tmp_path, kind):
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     assert rows(tmp_path / "run" / "episodes.csv") == rows(tmp_path / "ref" / "episodes.csv")
     a, b = (json.loads((tmp_path / d / "summary.json").read_text()) for d in ("run", "ref"))
-    for key in ("frames", "episodes", "final", "final_gains", "first_walk"):
+    for key in ("frames", "episodes", "final", "final_gains", "first_walk", "result", "budget",
+                "anytime"):  # the ledger and the result resume exactly too
         assert a[key] == b[key], key
     assert (tmp_path / "run" / "ppo_curves.png").stat().st_size > 0  # the diagnostics' figure
     # walk.py replays the saved final policy on the run's env: its metrics to the bit
@@ -207,3 +242,66 @@ def test_tiny_multirun_over_the_three_policies(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     methods = sorted(json.loads(p.read_text())["method"] for p in tmp_path.glob("*/summary.json"))
     assert methods == ["cpg_ppo", "ppo_torque", "ppo_virtual"]
+
+
+def test_cpg_ppo_under_the_benchmark_protocol(tmp_path):
+    """CPG-PPO from Taga's gains (its step near zero, so the policy walks from the
+    first walk test): the ledger counts every batch's frames x 30 ms as training and the
+    walk tests and selection set as evaluation (hand-computed below); the walking result
+    is recorded at the marks; and the report set on the saved snapshot (through
+    policy.pt and the benchmark's reader) equals the report set run on the feedback
+    actor with the snapshot's gains (CPG-PPO's mean is that actor)."""
+    from cpgrl.baselines.ppo import load_result_policies
+    from cpgrl.benchmark import report_run
+    from cpgrl.protocol import ProtocolConfig, TrialSetConfig, controller_trials
+
+    proto = ["protocol.budget_episode_s=5", "protocol.budgets_episodes=[30,40]",
+             "protocol.selection.starts=1", "protocol.selection.phases=1",
+             "protocol.report.starts=2", "protocol.report.phases=1", "protocol.push_impulses_ns=[20]"]  # fmt: skip
+    args = ["ppo.env=cpg", "actor=taga", "ppo.num_envs=2", "ppo.epochs=1", "ppo.minibatch_size=334",
+            "ppo.lr=1e-9", "ppo.eval_every_frames=300", "ppo.result_every=1", "ppo.frames=100000",
+            "evaluation.long_s=1", "evaluation.push_impulses_ns=[20]", *proto,
+            f"hydra.run.dir={tmp_path}"]  # fmt: skip
+    proc = ppo(args)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    s = json.loads((tmp_path / "summary.json").read_text())
+    hist = rows(tmp_path / "episodes.csv")
+    # each batch: 2 slots x 167 steps of 30 ms = 10.02 s of training
+    for k, h in enumerate(hist):
+        assert float(h["train_sim_s"]) == pytest.approx(10.02 * (k + 1))
+    # the first walk test (30 s) and the selection set (1 start, +-20 N s at one phase: 3
+    # trials of 30 s, all passed by Taga's gait) after batch 0
+    assert hist[0]["eval_walks"] == "True" and float(hist[0]["select_fraction"]) == 1.0
+    assert float(hist[0]["eval_sim_s"]) == pytest.approx(30 + 3 * 30, abs=0.1)
+    marks = s["anytime"]
+    assert [m["budget_s"] for m in marks] == [150.0, 200.0]
+    assert all(m["controller"] == {"episode": 2, "walks": True, "policy": "batch0"} for m in marks)
+    assert s["budget"]["total_sim_s"] >= 200 - 30.1  # the run ended at the last mark
+    protocol = ProtocolConfig(budget_episode_s=5, budgets_episodes=[30, 40], push_impulses_ns=[20.0],
+                              selection=TrialSetConfig(1, 1, 1), report=TrialSetConfig(2, 1, 2))  # fmt: skip
+    rep = report_run(tmp_path, protocol)
+    gains = load_result_policies(tmp_path)["batch0"].gains
+    direct = controller_trials(VirtualEnvConfig(backend="native"), CPGConfig(),
+                               FeedbackActor(ActorConfig(gains=gains)), protocol, WalkCriterion())  # fmt: skip
+    assert direct["trials"] == 4 and direct["walks"]
+    for m in rep["marks"]:
+        assert m["walks"] and m["fraction"] == direct["fraction"]
+        assert m["report"]["passed"] == direct["passed"]
+
+
+def test_a_policy_snapshot_keeps_the_statistics_of_its_moment():
+    """VecNorm's state_dict is its live buffers: a snapshot (a result, the first walk)
+    must hold the observation statistics as they were, not as training left them."""
+    from torchrl.envs import VecNorm
+
+    from cpgrl.baselines.ppo import make_env, policy_snapshot
+
+    norm = VecNorm(in_keys=["observation"], decay=0.99999, eps=1e-2)
+    cfg = PPOConfig(env="torque")
+    env = make_env("torque", env_config("torque", NATIVE, cfg), CPGConfig(), 2, seed=0, norm=norm)
+    env.rollout(3)
+    count = float(norm.state_dict()["_extra_state"]["observation_count"])
+    snap = policy_snapshot(torch.nn.Linear(1, 1), norm)
+    env.rollout(5)
+    assert float(snap["norm"]["_extra_state"]["observation_count"]) == count
+    assert float(norm.state_dict()["_extra_state"]["observation_count"]) > count

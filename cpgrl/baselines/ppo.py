@@ -49,8 +49,9 @@ from cpgrl.cpg.feedback import ActorConfig, FeedbackActor
 from cpgrl.cpg.network import CPGConfig
 from cpgrl.envs.biped_env import BipedEnvConfig, TagaBipedEnv, body_fields, protocol_env
 from cpgrl.envs.virtual import VirtualBipedEnv, VirtualEnvConfig
-from cpgrl.evaluate import EvalConfig, evaluate, walk_test_policy
+from cpgrl.evaluate import EvalConfig, evaluate, set_starts
 from cpgrl.gait import WalkCriterion
+from cpgrl.protocol import Ledger, ProtocolConfig, ResultState, ResultTracker, run_trials, walk_test
 from cpgrl.validation import check_choice, check_float, check_int, choice_enum
 
 log = logging.getLogger(__name__)
@@ -93,13 +94,22 @@ class PPOConfig:
         half-range for the MLP policies and in u units for ``cpg`` (the CPG-actor-critic's
         0.5).
     eval_every_frames: the walk test on the deterministic policy after the batch that
-        crosses each multiple of this many frames; None: 250,000 for ``torque`` (1,250
-        simulated seconds at 5 ms) and 10,000 for ``virtual`` and ``cpg`` (300 simulated
-        seconds at 30 ms, 60 full episodes; 250,000 frames would be 1,500 full episodes,
-        and a 3000-episode CPG-PPO run of short falls, 30-45k frames, would see no walk
-        test before its end). The CPG-actor-critic tests every 10 episodes (at most 50
+        crosses each multiple of this many frames; None: 1,250 simulated seconds for
+        ``torque`` (250,000 frames at 5 ms) and 300 for ``virtual`` and ``cpg`` (10,000
+        frames at 30 ms, 60 full episodes), at the control interval in use (250,000
+        frames would be 1,500 full episodes of ``cpg``, and a 3000-episode CPG-PPO run
+        of short falls, 30-45k frames, would see no walk test before its end). The
+        CPG-actor-critic tests every 10 episodes (at most 50
         simulated seconds) and after every full-length episode.
     stop_on_walk: stop at the first passed walk test.
+    result_every: the benchmark protocol's result rule (:class:`PolicyTracker`): a
+        walking policy is put through the selection set at its first walk, whenever no
+        walking result is held, and then at every ``result_every``-th walk test.
+    normalize_reward: divide each batch's rewards by the running standard deviation of
+        the discounted return before GAE (:class:`ReturnScale`; gymnasium's
+        ``NormalizeReward``, Stable-Baselines3's ``VecNormalize(norm_reward=True)``: a
+        scale only, the reward is not centred, so an alive bonus stays positive).
+        The logged returns are the env's own.
     checkpoint_every: call the checkpoint callback every this many batches.
     """
 
@@ -127,6 +137,8 @@ class PPOConfig:
     init_sigma: float = 0.5
     eval_every_frames: int | None = None
     stop_on_walk: bool = False
+    result_every: int = 4
+    normalize_reward: bool = False
     checkpoint_every: int = 5
 
     def __post_init__(self):
@@ -159,6 +171,7 @@ class PPOConfig:
         check_float("ppo.init_sigma", self.init_sigma, 0.0, lo_open=True)
         if self.eval_every_frames is not None:
             check_int("ppo.eval_every_frames", self.eval_every_frames, 1)
+        check_int("ppo.result_every", self.result_every, 1)
         check_int("ppo.checkpoint_every", self.checkpoint_every, 1)
 
     def discounts(self, control_dt: float) -> tuple[float, float]:
@@ -175,12 +188,12 @@ class PPOConfig:
         return (per_step(self.horizon_s, self.gamma, "horizon_s"),
                 per_step(self.gae_horizon_s, self.lmbda, "gae_horizon_s"))  # fmt: skip
 
-    @property
-    def eval_interval(self) -> int:
-        """Frames between walk tests (``eval_every_frames``, or the kind's default)."""
+    def eval_interval(self, control_dt: float) -> int:
+        """Frames between walk tests (``eval_every_frames``, or the kind's default in
+        simulated seconds at ``control_dt``)."""
         if self.eval_every_frames is not None:
             return self.eval_every_frames
-        return 250_000 if self.env == "torque" else 10_000
+        return max(1, round((1250.0 if self.env == "torque" else 300.0) / control_dt))
 
 
 # the per-batch metrics of a run (counts since the start): episodes.csv's header
@@ -193,7 +206,8 @@ class PPOConfig:
 DIAGNOSTICS = ("kl_approx", "clip_fraction", "explained_variance", "value_loss", "sigma")
 METRICS = ("batch", "episodes", "frames", "mean_episode_length_s", "mean_episode_return",
            "return_per_episode", "reward_per_step", *DIAGNOSTICS, "eval_walks",
-           "eval_distance_m", "eval_time_s", "wall_s")  # fmt: skip
+           "eval_distance_m", "eval_time_s", "select_fraction", "result_episode",
+           "train_sim_s", "eval_sim_s", "wall_s")  # fmt: skip
 
 
 # --------------------------------------------------------------------------- the envs
@@ -338,18 +352,91 @@ def orthogonal_init(mlp: nn.Module, head_gain: float) -> None:
 
 
 def frozen_env_factory(kind: str, config, cpg_cfg: CPGConfig, norm: VecNorm | None):
-    """``make_env`` of :func:`cpgrl.evaluate.evaluate` for a PPO policy: batched,
-    noise-free, the observation normalised by a frozen copy of the training statistics."""
+    """``make_env`` of :func:`cpgrl.evaluate.evaluate` and of :mod:`cpgrl.protocol` for a
+    PPO policy: batched, noise-free, the observation normalised by a frozen copy of the
+    training statistics; ``starts``: each sub-env's ``(q, dq)`` (None: the reference)."""
 
-    def factory(per_env, duration_s):
+    def factory(per_env, duration_s, starts=None):
         cfg = protocol_env(config, episode_s=duration_s)
         env = make_env(
             kind, cfg, cpg_cfg, len(per_env), norm=None if norm is None else norm.frozen_copy()
         )
         env.base_env.set_perturbations([[*cfg.perturbations, *ps] for ps in per_env])
+        set_starts(env.base_env, starts)
         return env
 
     return factory
+
+
+# --------------------------------------------------------------------------- the protocol
+class PolicyTracker(ResultTracker):
+    """The benchmark protocol's result rule (:class:`cpgrl.protocol.ResultTracker`) for a
+    PPO policy: the selection set runs on the deterministic policy with its observation
+    statistics frozen, and a kept result is a snapshot of the policy's weights and those
+    statistics (with ``"key"``, the batch it was taken after)."""
+
+    def __init__(self, protocol: ProtocolConfig, criterion: WalkCriterion, make_env_of,
+                 norm_of: Callable[[], VecNorm], batch_of: Callable[[], int], settle_after: int):  # fmt: skip
+        super().__init__(protocol, criterion, None, None, every=1, settle_after=settle_after)
+        self.make_env_of, self.norm_of, self.batch_of = make_env_of, norm_of, batch_of
+
+    def select(self, actor, ev: dict) -> dict:
+        return run_trials(self.make_env_of(self.norm_of()), actor, self.protocol, self.criterion,
+                          "selection", walk=ev)  # fmt: skip
+
+    def snapshot(self, actor) -> dict:
+        return {"key": f"batch{self.batch_of()}", **policy_snapshot(actor, self.norm_of())}
+
+    @staticmethod
+    def current(state) -> dict | None:
+        r = state.result
+        if r is None:
+            return None
+        return {"episode": r["episode"], "walks": bool(r["score"][0]), "policy": r["actor"]["key"]}
+
+
+def policy_snapshot(actor: nn.Module, norm: VecNorm) -> dict:
+    """``{"actor", "norm"}``: copies of the policy's weights and of the observation
+    statistics (VecNorm's ``state_dict`` holds its live buffers, updated in place as
+    training goes on: a snapshot must copy them)."""
+    return {"actor": {k: v.clone() for k, v in actor.state_dict().items()},
+            "norm": copy.deepcopy(norm.state_dict())}  # fmt: skip
+
+
+class ReturnScale:
+    """Reward scaling by the running standard deviation of the discounted return, as
+    gymnasium's ``NormalizeReward`` (Engstrom et al. 2020): per sub-env
+    ``G_t = gamma G_{t-1} (1 - done_{t-1}) + r_t`` from each slot's start (the collector
+    resets every sub-env there), the running variance of every ``G_t`` seen (Chan's
+    parallel update), each batch's rewards divided by ``sqrt(var + eps)`` after the
+    batch's returns are counted. State: ``count``, ``mean``, ``var`` (float64)."""
+
+    def __init__(self, gamma: float, eps: float = 1e-8):
+        self.gamma, self.eps = gamma, eps
+        self.count, self.mean, self.var = 1e-4, 0.0, 1.0  # gymnasium's start
+
+    def __call__(self, reward: torch.Tensor, done: torch.Tensor) -> torch.Tensor:
+        """``reward``, ``done``: ``(n, T)``; returns the scaled rewards."""
+        r = reward.double()
+        g = torch.zeros(r.shape[0], dtype=torch.float64)
+        returns = torch.empty_like(r)
+        for t in range(r.shape[1]):
+            g = g * self.gamma + r[:, t]
+            returns[:, t] = g
+            g = g * (~done[:, t]).double()
+        n = returns.numel()
+        b_mean, b_var = float(returns.mean()), float(returns.var(unbiased=False))
+        delta, tot = b_mean - self.mean, self.count + n
+        self.mean += delta * n / tot
+        self.var = (self.var * self.count + b_var * n + delta**2 * self.count * n / tot) / tot
+        self.count = tot
+        return (r / math.sqrt(self.var + self.eps)).to(reward.dtype)
+
+    def state_dict(self) -> dict:
+        return {"count": self.count, "mean": self.mean, "var": self.var}
+
+    def load_state_dict(self, sd: dict) -> None:
+        self.count, self.mean, self.var = sd["count"], sd["mean"], sd["var"]
 
 
 # --------------------------------------------------------------------------- training
@@ -369,6 +456,11 @@ class PPOState:
     wall_s: float = 0.0
     history: list = dataclasses.field(default_factory=list)
     first_walk: dict | None = None  # {"episodes", "frames", "wall_s", "batch", "actor"}
+    ledger: Ledger = dataclasses.field(default_factory=lambda: Ledger(ProtocolConfig().budgets_s()))
+    track: ResultState = dataclasses.field(default_factory=ResultState)
+    kept: dict = dataclasses.field(default_factory=dict)  # the snapshots the marks recorded
+    walk_tests: int = 0
+    reward_scale: dict | None = None  # ReturnScale's state (ppo.normalize_reward)
 
     def state_dict(self) -> dict:
         return {
@@ -378,6 +470,8 @@ class PPOState:
             "env_rng": self.env.base_env._rng.bit_generator.state,
             "batches": self.batches, "frames": self.frames, "episodes": self.episodes,
             "wall_s": self.wall_s, "history": list(self.history), "first_walk": self.first_walk,
+            "ledger": self.ledger.state_dict(), "track": dataclasses.asdict(self.track),
+            "kept": self.kept, "walk_tests": self.walk_tests, "reward_scale": self.reward_scale,
         }  # fmt: skip
 
     def load_state_dict(self, sd: dict) -> None:
@@ -387,14 +481,19 @@ class PPOState:
         self.norm.load_state_dict(sd["norm"])
         torch.set_rng_state(sd["torch_rng"])
         self.env.base_env._rng.bit_generator.state = sd["env_rng"]
-        for k in ("batches", "frames", "episodes", "wall_s", "first_walk"):
+        for k in ("batches", "frames", "episodes", "wall_s", "first_walk", "kept", "walk_tests",
+                  "reward_scale"):  # fmt: skip
             setattr(self, k, sd[k])
         self.history = list(sd["history"])
+        self.ledger.load_state_dict(sd["ledger"])
+        self.track = ResultState(**sd["track"])
 
 
 def build(env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, cfg: PPOConfig, seed: int,
-          actor_cfg: ActorConfig | None = None) -> PPOState:  # fmt: skip
-    """A fresh PPO state (seeded: the same seed gives the same run)."""
+          actor_cfg: ActorConfig | None = None,
+          protocol: ProtocolConfig | None = None) -> PPOState:  # fmt: skip
+    """A fresh PPO state (seeded: the same seed gives the same run), its ledger at the
+    ``protocol``'s budget marks."""
     torch.manual_seed(seed)
     config = env_config(cfg.env, env_cfg, cfg)
     norm = VecNorm(in_keys=["observation"], decay=0.99999, eps=1e-2)
@@ -411,7 +510,8 @@ def build(env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, cfg: PPOConfig, seed: i
     # env (drawing randomness and feeding the normaliser), which the checkpoint then undoes
     collector = Collector(env, actor, frames_per_batch=cfg.num_envs * env.base_env.config.max_steps,
                           total_frames=-1, reset_at_each_iter=True)  # fmt: skip
-    return PPOState(actor, value, optim, norm, env, collector)
+    ledger = Ledger((protocol or ProtocolConfig()).budgets_s())
+    return PPOState(actor, value, optim, norm, env, collector, ledger=ledger)
 
 
 def frames_per_batch(state: PPOState, cfg: PPOConfig) -> int:
@@ -420,20 +520,33 @@ def frames_per_batch(state: PPOState, cfg: PPOConfig) -> int:
 
 
 def budget_spent(state: PPOState, cfg: PPOConfig) -> bool:
-    """The frame or episode budget reached, or the first walk with ``stop_on_walk``."""
+    """The frame or episode budget reached, the protocol's last budget mark recorded, or
+    the first walk with ``stop_on_walk``."""
     return (state.frames >= cfg.frames or (cfg.episodes is not None and state.episodes >= cfg.episodes)
+            or state.ledger.exhausted
             or (cfg.stop_on_walk and state.first_walk is not None))  # fmt: skip
 
 
 def run_ppo(state: PPOState, env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, cfg: PPOConfig,
             criterion: WalkCriterion | None = None,
             progress: Callable[[dict], None] | None = None,
-            checkpoint: Callable[[PPOState], None] | None = None) -> dict:  # fmt: skip
+            checkpoint: Callable[[PPOState], None] | None = None,
+            protocol: ProtocolConfig | None = None) -> dict:  # fmt: skip
     """Train from ``state`` (fresh from :func:`build`, or resumed) to the budget; one
     history row per batch (frames, episodes, wall seconds from the start, rollouts and
-    walk tests included). Returns ``{"walked", "episodes_to_walk", "frames_to_walk",
-    "wall_s_to_walk", "episodes", "frames", "history"}``."""
+    walk tests included).
+
+    Under the benchmark protocol (``protocol``; :mod:`cpgrl.protocol`): every batch's
+    frames are simulated seconds spent on training (``frames x`` the control interval,
+    the steps after a fall within a slot included), every walk test and selection set
+    on evaluation; the result is picked by :class:`PolicyTracker` and recorded at the
+    budget marks (its snapshot kept in ``state.kept``); the run ends at the last mark
+    (or ``ppo.frames`` / ``ppo.episodes``, whichever comes first).
+
+    Returns ``{"walked", "episodes_to_walk", "frames_to_walk", "wall_s_to_walk",
+    "episodes", "frames", "result", "budget", "anytime", "history"}``."""
     criterion = criterion or WalkCriterion()
+    protocol = protocol or ProtocolConfig()
     config = env_config(cfg.env, env_cfg, cfg)
     fpb = frames_per_batch(state, cfg)
     n_batches = max(1, math.ceil(cfg.frames / fpb))
@@ -443,17 +556,46 @@ def run_ppo(state: PPOState, env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, cfg:
                        critic_coeff=cfg.critic_coef, loss_critic_type="l2", normalize_advantage=True)  # fmt: skip
     gamma, lmbda = cfg.discounts(config.control_dt)
     gae = GAE(gamma=gamma, lmbda=lmbda, value_network=state.value, average_gae=False)
+    scale = None
+    if cfg.normalize_reward:
+        scale = ReturnScale(gamma)
+        if state.reward_scale is not None:
+            scale.load_state_dict(state.reward_scale)
     t_start = time.perf_counter() - state.wall_s
     n_updates = state.batches * updates_per_batch
     groups = [[p for g in state.optim.param_groups for p in g["params"]]]
     if cfg.separate_clip:
         groups = [list(g["params"]) for g in state.optim.param_groups]
+    ledger, track = state.ledger, state.track
+
+    def make_env_of(norm):
+        return frozen_env_factory(cfg.env, config, cpg_cfg, norm)
+
+    tracker = PolicyTracker(protocol, criterion, make_env_of, lambda: state.norm,
+                            lambda: state.batches - 1, settle_after=10**9)  # fmt: skip
+
+    def current():  # the result at a mark; its snapshot kept for the report
+        c = tracker.current(track)
+        if c is not None:
+            state.kept.setdefault(c["policy"], track.result["actor"])
+        return c
+
     for batch in [] if budget_spent(state, cfg) else state.collector:  # a finished run's resume
         done = batch["next", "done"].squeeze(-1)
-        state.episodes += int(done.sum())
+        n_done = int(done.sum())
+        ledger.spend("train", fpb * config.control_dt, current, episodes=n_done)
+        if ledger.exhausted:  # the last mark is recorded: this batch is past the budget
+            if checkpoint is not None:
+                checkpoint(state)
+            break
+        state.episodes += n_done
         lengths = batch["next", "time"].squeeze(-1)[done]
         returns = batch["next", "reward"].squeeze(-1).sum(-1)  # per sub-env slot
         ended = episode_returns(batch["next", "reward"].squeeze(-1), done)
+        reward_per_step = float(batch["next", "reward"].mean())
+        if scale is not None:
+            batch["next", "reward"] = scale(batch["next", "reward"].squeeze(-1), done).unsqueeze(-1)
+            state.reward_scale = scale.state_dict()
         with torch.no_grad():
             gae(batch)
         keys = {*loss.in_keys, "advantage", "value_target"}  # what the loss reads, contiguous
@@ -486,23 +628,26 @@ def run_ppo(state: PPOState, env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, cfg:
                "mean_episode_length_s": float(lengths.mean()) if len(lengths) else float("nan"),
                "mean_episode_return": float(returns.mean()),
                "return_per_episode": float(ended.mean()) if len(ended) else float("nan"),
-               "reward_per_step": float(batch["next", "reward"].mean()),
+               "reward_per_step": reward_per_step,
                **{k: _mean(diag[k]) for k in ("kl_approx", "clip_fraction", "explained_variance")},
                # ClipPPOLoss's loss_critic carries critic_coef: the column is the value's MSE
                "value_loss": _mean(diag["loss_critic"]) / cfg.critic_coef if cfg.critic_coef > 0
                else float("nan"), "sigma": float(batch["scale"].mean())}  # fmt: skip
-        if state.frames // cfg.eval_interval > before // cfg.eval_interval:
-            test_env = frozen_env_factory(cfg.env, config, cpg_cfg, state.norm)(
-                [[]], criterion.duration_s
-            )
-            ev = walk_test_policy(test_env, state.actor, criterion)
+        every = cfg.eval_interval(config.control_dt)
+        if state.frames // every > before // every:
+            ev, _ = walk_test(make_env_of(state.norm), state.actor, criterion, protocol)
+            ledger.spend("eval", ev["sim_s"], current)
             row.update(eval_walks=ev["walks"], eval_distance_m=ev["distance_m"],
                        eval_time_s=ev["time_survived_s"])  # fmt: skip
-            if ev["walks"] and state.first_walk is None:
+            first = ev["walks"] and state.first_walk is None
+            if first:
                 state.first_walk = {"episodes": state.episodes, "frames": state.frames,
                                     "wall_s": time.perf_counter() - t_start, "batch": row["batch"],
-                                    "actor": {k: v.clone() for k, v in state.actor.state_dict().items()},
-                                    "norm": state.norm.state_dict()}  # fmt: skip
+                                    **policy_snapshot(state.actor, state.norm)}  # fmt: skip
+            tracker.track(track, state.actor, ev, first, state.episodes - 1, row, ledger,
+                          due=state.walk_tests % cfg.result_every == 0)  # fmt: skip
+            state.walk_tests += 1
+        row.update(train_sim_s=ledger.train_s, eval_sim_s=ledger.eval_s)
         state.wall_s = time.perf_counter() - t_start
         row["wall_s"] = state.wall_s
         state.history.append(row)
@@ -513,10 +658,15 @@ def run_ppo(state: PPOState, env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, cfg:
             checkpoint(state)
         if stop:
             break
-    fw = state.first_walk
+    finished = copy.deepcopy(ledger)  # (a copy: a resume with a larger budget goes on)
+    finished.finish(current)
+    fw, res = state.first_walk, tracker.current(track)
     return {"walked": fw is not None, "episodes_to_walk": fw and fw["episodes"],
             "frames_to_walk": fw and fw["frames"], "wall_s_to_walk": fw and round(fw["wall_s"], 1),
-            "episodes": state.episodes, "frames": state.frames, "history": state.history}  # fmt: skip
+            "episodes": state.episodes, "frames": state.frames,
+            "result": None if res is None else {**res, "selection": track.result["evaluation"]},
+            "budget": finished.summary(), "anytime": finished.anytime,
+            "history": state.history}  # fmt: skip
 
 
 def _mean(values: list[float]) -> float:
@@ -578,17 +728,11 @@ class RunPolicy:
     gains: list[float] | None
 
 
-def load_run_policy(run, which: str = "final") -> RunPolicy:
-    """The ``which`` policy (``"final"`` or ``"first_walk"``) of a finished PPO run folder
-    (``policy.pt``), on the run's own env with its observation statistics frozen."""
+def _read_policy_file(run) -> dict:
     from pathlib import Path
 
     from cpgrl import runs
-    from cpgrl.config import PPORunConfig
 
-    if which not in ("final", "first_walk"):
-        raise runs.RunFolderError(f"a PPO run's policies are final and first_walk, not {which!r}")
-    cfg = runs.run_config(run, PPORunConfig)
     path = Path(run) / "policy.pt"
     try:
         saved = torch.load(path, map_location="cpu", weights_only=False)
@@ -596,11 +740,13 @@ def load_run_policy(run, which: str = "final") -> RunPolicy:
         raise runs.RunFolderError(f"{path} cannot be read ({type(err).__name__}: {err})") from None
     if not isinstance(saved, dict) or saved.get("format") != "cpgrl-ppo-policy":
         raise runs.RunFolderError(f"{path} is not a cpgrl PPO policy file")
-    if which == "first_walk" and saved["first_walk"] is None:
-        raise runs.RunFolderError(f"{run} never passed the walk test: it has no first_walk policy")
-    weights, stats = ((saved["final"], saved["norm"]) if which == "final"
-                      else (saved["first_walk"]["actor"], saved["first_walk"]["norm"]))  # fmt: skip
-    config = env_config(cfg.ppo.env, cfg.env, cfg.ppo)
+    return saved
+
+
+def _run_policy(cfg, weights: dict, stats: dict, env_cfg=None) -> RunPolicy:
+    """The policy of the run config ``cfg`` (a ``PPORunConfig``) with ``weights`` and the
+    observation statistics ``stats`` (``env_cfg``: in place of the run's ``env``)."""
+    config = env_config(cfg.ppo.env, env_cfg or cfg.env, cfg.ppo)
     norm = VecNorm(in_keys=["observation"], decay=0.99999, eps=1e-2)
     env = make_env(cfg.ppo.env, config, cfg.cpg, 1, norm=norm)
     actor, _ = build_modules(env, cfg.ppo, cfg.actor)
@@ -609,6 +755,43 @@ def load_run_policy(run, which: str = "final") -> RunPolicy:
     return RunPolicy(method=method_name(cfg.ppo.env), kind=cfg.ppo.env, config=config,
                      cpg=cfg.cpg, actor=actor, norm=norm.frozen_copy(), control_dt=config.control_dt,
                      gains=cpg_gains(actor))  # fmt: skip
+
+
+def load_run_policy(run, which: str = "final") -> RunPolicy:
+    """The ``which`` policy (``"final"`` or ``"first_walk"``) of a finished PPO run folder
+    (``policy.pt``), on the run's own env with its observation statistics frozen."""
+    from cpgrl import runs
+    from cpgrl.config import PPORunConfig
+
+    if which not in ("final", "first_walk"):
+        raise runs.RunFolderError(f"a PPO run's policies are final and first_walk, not {which!r}")
+    cfg = runs.run_config(run, PPORunConfig)
+    saved = _read_policy_file(run)
+    if which == "first_walk" and saved["first_walk"] is None:
+        raise runs.RunFolderError(f"{run} never passed the walk test: it has no first_walk policy")
+    weights, stats = ((saved["final"], saved["norm"]) if which == "final"
+                      else (saved["first_walk"]["actor"], saved["first_walk"]["norm"]))  # fmt: skip
+    return _run_policy(cfg, weights, stats)
+
+
+def load_result_policies(run, env_cfg=None) -> dict[str, RunPolicy]:
+    """The results a PPO run recorded at its budget marks (``policy.pt``'s ``results``,
+    by the key its ``summary.json``'s marks name); ``env_cfg``: in place of the run's env
+    (another backend)."""
+    from cpgrl import runs
+    from cpgrl.config import PPORunConfig
+
+    cfg = runs.run_config(run, PPORunConfig)
+    saved = _read_policy_file(run)
+    if "results" not in saved:
+        raise runs.RunFolderError(f"{run}/policy.pt holds no budget-mark results (a run from "
+                                  "before the benchmark protocol)")  # fmt: skip
+    return {k: _run_policy(cfg, r["actor"], r["norm"], env_cfg) for k, r in saved["results"].items()}
+
+
+def policy_env_factory(p: RunPolicy):
+    """:mod:`cpgrl.protocol`'s ``make_env`` for a saved policy."""
+    return frozen_env_factory(p.kind, p.config, p.cpg, p.norm)
 
 
 def policy_rollout(p: RunPolicy, frame_size=(320, 240)):

@@ -38,6 +38,7 @@ from cpgrl import runs
 from cpgrl.recipes.runfolder import dumps
 from cpgrl.recipes.summarize import runs_in
 
+
 def model_scale(paper_a) -> tuple[float, ...]:
     """Gains quoted by the 2002 paper in this model's form (docs/spec/taga_biped.md section
     4): ten times the paper's numbers, a5 with the opposite sign (the paper quotes Taga's
@@ -102,8 +103,8 @@ def gains_run_by(episodes: dict[str, np.ndarray], count: int, start: list[float]
 
 
 def read_run(run: Path, in_place_m: float, window: int) -> dict:
-    from cpgrl.cpg.feedback import FeedbackActor
     from cpgrl.config import TrainRunConfig
+    from cpgrl.cpg.feedback import FeedbackActor
     from cpgrl.viz.curves import read_episodes
 
     summary = runs.read_summary(run)

@@ -9,18 +9,23 @@
 Run folder: config.yaml, invocations.jsonl, episodes.csv (one row per collector batch:
 frames, episodes, mean episode length and return, the return per ended episode, PPO's
 diagnostics: approximate KL, clip fraction, explained variance, value loss and sigma;
-the walk test where one ran, wall seconds since the start, rollouts included),
+the walk test and the selection set where one ran, the simulated seconds spent on
+training and on evaluation, wall seconds since the start, rollouts included),
 ppo_curves.png (those per batch against frames), checkpoint.pt (every
 ppo.checkpoint_every batches; resume continues exactly), policy.pt (the final and the
-first walking policy, for replay: walk.py from_run=<run> controller=final|first_walk),
-final/ and first_walk/ (walk.py's pictures and metrics of each), summary.json (the evaluation protocol of
-cpgrl.evaluate on the final policy and on the first walking one). The last stdout line
-is the summary JSON.
+first walking policy, for replay: walk.py from_run=<run> controller=final|first_walk;
+and the results the benchmark protocol recorded at its budget marks, which
+experiments/benchmark.py reads), final/ and first_walk/ (walk.py's pictures and metrics
+of each), summary.json (the evaluation protocol of cpgrl.evaluate on the final policy
+and on the first walking one; the budget and the result at each budget mark, as every
+method's). The run ends at the protocol's last budget mark, or at ppo.frames or
+ppo.episodes if sooner. The last stdout line is the summary JSON.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 
 import hydra
 import torch
@@ -68,7 +73,7 @@ def run(dcfg: DictConfig) -> None:
     set_threads(cfg.torch_threads)
 
     # --- build env, policy, value, optimiser (and restore the checkpoint's state)
-    state = build(cfg.env, cfg.cpg, cfg.ppo, cfg.seed, cfg.actor)
+    state = build(cfg.env, cfg.cpg, cfg.ppo, cfg.seed, cfg.actor, cfg.protocol)
     if saved is not None:
         state.load_state_dict(saved["state"])
         log.info("resumed %s at batch %d (%d frames)", out, state.batches, state.frames)
@@ -78,7 +83,9 @@ def run(dcfg: DictConfig) -> None:
     logger = make_logger(cfg.logger, out, state.batches if dcfg.resume else None)
 
     # --- loop
-    bar = Progress(total=cfg.ppo.frames, initial=state.frames, desc="frames")
+    # the bar's end: the frame cap or the frames of the protocol's last mark, if sooner
+    last_mark = math.ceil(cfg.protocol.budgets_s()[-1] / state.env.base_env.config.control_dt)
+    bar = Progress(total=min(cfg.ppo.frames, last_mark), initial=state.frames, desc="frames")
 
     def progress(row):
         episodes.write(row)
@@ -94,7 +101,7 @@ def run(dcfg: DictConfig) -> None:
         checkpoint.save(out / "checkpoint.pt", METHOD, cfg_yaml, s.state_dict(),
                         before_replace=lambda: fault_point("checkpoint_write"))  # fmt: skip
 
-    result = run_ppo(state, cfg.env, cfg.cpg, cfg.ppo, cfg.criterion, progress, save)
+    result = run_ppo(state, cfg.env, cfg.cpg, cfg.ppo, cfg.criterion, progress, save, cfg.protocol)
     bar.close()
     episodes.close()
     if state.history:
@@ -103,7 +110,8 @@ def run(dcfg: DictConfig) -> None:
     # --- evaluate and save: the final policy, and the first that walked
     fault_point("final_eval")
     torch.save({"format": "cpgrl-ppo-policy", "final": state.actor.state_dict(),
-                "norm": state.norm.state_dict(), "first_walk": state.first_walk}, out / "policy.pt")  # fmt: skip
+                "norm": state.norm.state_dict(), "first_walk": state.first_walk,
+                "results": state.kept}, out / "policy.pt")  # fmt: skip
     final = eval_summary(
         evaluate_policy(state, cfg.env, cfg.cpg, cfg.ppo, cfg.evaluation, cfg.criterion)
     )
@@ -132,6 +140,9 @@ def run(dcfg: DictConfig) -> None:
         "final_gains": gains,
         "final": final,
         "first_walk": first,
+        "result": result["result"],
+        "budget": result["budget"],
+        "anytime": result["anytime"],
         "seed": cfg.seed,
         "wall_s": round(state.wall_s, 1),
         "run_dir": str(out),
