@@ -108,6 +108,9 @@ def report_run(run: str | Path, protocol: ProtocolConfig | None = None,
             tag = c["policy"] if ppo else json.dumps([c["gains"], c["w_act"]])
             if tag not in cache:
                 if ppo:
+                    if tag not in policies:
+                        raise runs.RunFolderError(f"{run}/policy.pt holds no result {tag!r}, "
+                                                  "which a budget mark of its summary names")  # fmt: skip
                     p = policies[tag]
                     r = run_trials(policy_env_factory(p), p.actor, protocol, criterion, trial_set)
                 else:

@@ -222,5 +222,7 @@ def test_the_ppo_experiments_compose_to_their_stated_setups():
     assert (cpg.ppo.env, cpg.env.reward.preset, cpg.ppo.actor_lr, cpg.ppo.lr) == ("cpg", "paper", 0.03, 3e-4)
     assert cpg.protocol.budgets_episodes == bench and cpg.ppo.normalize_reward
     assert ppo_cfg("experiment=screen_cpg_ppo", "ppo.actor_lr=0.1").ppo.actor_lr == 0.1
-    five = ppo_cfg("experiment=ppo_five_seeds")
-    assert five.protocol.budgets_s()[-1] > five.ppo.frames * 0.005 + 1000  # 5M frames at 5 ms
+    for kind, dt in (("torque", 0.005), ("cpg", 0.03), ("virtual", 0.03)):
+        five = ppo_cfg("experiment=ppo_five_seeds", f"ppo.env={kind}")
+        # the frames end the run first, and the step anneals over them, as recorded
+        assert five.protocol.budgets_s()[-1] >= five.ppo.frames * dt

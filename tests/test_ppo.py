@@ -209,7 +209,9 @@ def rows(path: Path) -> list[dict]:
 def test_a_killed_run_resumes_to_the_uninterrupted_one(tmp_path, kind):
     """SIGKILL after the third batch's row (before its checkpoint), then resume=true: the
     log, the counts and the final policy's evaluation are the uninterrupted run's."""
-    args = [*TINY, f"ppo.env={kind}", "ppo.frames=400"]
+    # marks (1, 3, 6 and 50 simulated s) before and after the kill; the reward scaled
+    args = [*TINY, f"ppo.env={kind}", "ppo.frames=400", "protocol.budget_episode_s=0.5",
+            "protocol.budgets_episodes=[2,6,12,100]", "ppo.normalize_reward=true"]  # fmt: skip
     ref = ppo([*args, f"hydra.run.dir={tmp_path / 'ref'}"])
     assert ref.returncode == 0, ref.stderr[-3000:]
     killed = ppo([*args, f"hydra.run.dir={tmp_path / 'run'}"],
@@ -276,7 +278,9 @@ def test_cpg_ppo_under_the_benchmark_protocol(tmp_path):
     marks = s["anytime"]
     assert [m["budget_s"] for m in marks] == [150.0, 200.0]
     assert all(m["controller"] == {"episode": 2, "walks": True, "policy": "batch0"} for m in marks)
-    assert s["budget"]["total_sim_s"] >= 200 - 30.1  # the run ended at the last mark
+    # batch 1's walk test crosses 150 s, its selection set (the result held, walking, is
+    # ranked again: ppo.result_every=1) crosses 200 s: the run ends there, after 2 batches
+    assert len(hist) == 2 and s["budget"]["total_sim_s"] == pytest.approx(2 * 10.02 + 2 * 30 + 2 * 90, abs=0.1)
     protocol = ProtocolConfig(budget_episode_s=5, budgets_episodes=[30, 40], push_impulses_ns=[20.0],
                               selection=TrialSetConfig(1, 1, 1), report=TrialSetConfig(2, 1, 2))  # fmt: skip
     rep = report_run(tmp_path, protocol)
@@ -287,6 +291,32 @@ def test_cpg_ppo_under_the_benchmark_protocol(tmp_path):
     for m in rep["marks"]:
         assert m["walks"] and m["fraction"] == direct["fraction"]
         assert m["report"]["passed"] == direct["passed"]
+
+
+def test_every_result_a_mark_records_is_kept_for_the_report():
+    """A mark crossed while a selection set is paid for records the result held before it
+    (here a policy that fell); its snapshot must reach ``kept`` as much as one recorded
+    at a batch, or the report cannot run it."""
+    from torchrl.envs import VecNorm
+
+    from cpgrl.baselines.ppo import PolicyTracker
+    from cpgrl.protocol import Ledger, ProtocolConfig, ResultState
+
+    kept, batch = {}, [0]
+    tracker = PolicyTracker(ProtocolConfig(), CRIT, None, lambda: VecNorm(in_keys=["observation"]),
+                            lambda: batch[0], settle_after=10**9, kept=kept)  # fmt: skip
+    tracker.select = lambda actor, ev: {"sim_s": 150.0, "fraction": 1.0}  # a selection's cost
+    ledger, track, actor = Ledger([100.0, 200.0, 300.0]), ResultState(), torch.nn.Linear(1, 1)
+    fell = {"walks": False, "time_survived_s": 3.0}
+    tracker.track(track, actor, fell, False, 9, {}, ledger)
+    ledger.spend("eval", 30.0, lambda: tracker.current(track))
+    batch[0] = 1
+    walks = {"walks": True, "distance_m": 30.0}
+    tracker.track(track, actor, walks, True, 19, {}, ledger)  # its selection crosses 100 s
+    ledger.finish(lambda: tracker.current(track))
+    named = [m["controller"]["policy"] for m in ledger.anytime]
+    assert named == ["batch0", "batch1", "batch1"] and set(named) == set(kept)
+    assert ledger.anytime[0]["controller"]["walks"] is False
 
 
 def test_a_policy_snapshot_keeps_the_statistics_of_its_moment():

@@ -3,13 +3,14 @@
 #   python experiments/train_ppo.py -m experiment=ppo_five_seeds                       # PPO-torque, paper reward
 #   python experiments/train_ppo.py -m experiment=ppo_five_seeds env.reward.preset=locomotion
 #   python experiments/train_ppo.py -m experiment=ppo_five_seeds ppo.env=cpg ppo.episodes=3000
-# These runs predate the benchmark protocol; its marks here go on past their frame and
-# episode budgets (5M frames at 5 ms are 25,000 simulated s, 500k at 30 ms 15,000, plus
-# the walk tests), so each run still ends at ppo.frames / ppo.episodes, as recorded.
+# These runs predate the benchmark protocol; its last mark here (150,000 simulated s)
+# lies past ppo.frames' 5M frames at every control interval (25,000 s at 5 ms, 150,000 at
+# 30 ms), so each run still ends at ppo.frames / ppo.episodes and its step anneals over
+# ppo.frames, as recorded.
 defaults:
   - override /hydra/launcher: joblib
 protocol:
-  budgets_episodes: [250, 500, 1000, 2000, 3000, 6000]
+  budgets_episodes: [250, 500, 1000, 2000, 3000, 30000]
 hydra:
   launcher:
     n_jobs: 2

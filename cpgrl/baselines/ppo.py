@@ -376,9 +376,11 @@ class PolicyTracker(ResultTracker):
     statistics (with ``"key"``, the batch it was taken after)."""
 
     def __init__(self, protocol: ProtocolConfig, criterion: WalkCriterion, make_env_of,
-                 norm_of: Callable[[], VecNorm], batch_of: Callable[[], int], settle_after: int):  # fmt: skip
+                 norm_of: Callable[[], VecNorm], batch_of: Callable[[], int], settle_after: int,
+                 kept: dict):  # fmt: skip
         super().__init__(protocol, criterion, None, None, every=1, settle_after=settle_after)
         self.make_env_of, self.norm_of, self.batch_of = make_env_of, norm_of, batch_of
+        self.kept = kept
 
     def select(self, actor, ev: dict) -> dict:
         return run_trials(self.make_env_of(self.norm_of()), actor, self.protocol, self.criterion,
@@ -387,12 +389,15 @@ class PolicyTracker(ResultTracker):
     def snapshot(self, actor) -> dict:
         return {"key": f"batch{self.batch_of()}", **policy_snapshot(actor, self.norm_of())}
 
-    @staticmethod
-    def current(state) -> dict | None:
+    def current(self, state) -> dict | None:
+        """The result as a mark records it (its snapshot put in ``kept`` under its key:
+        every mark's result, including one recorded while a selection set is paid for)."""
         r = state.result
         if r is None:
             return None
-        return {"episode": r["episode"], "walks": bool(r["score"][0]), "policy": r["actor"]["key"]}
+        snap = r["actor"]
+        self.kept.setdefault(snap["key"], {k: v for k, v in snap.items() if k != "key"})
+        return {"episode": r["episode"], "walks": bool(r["score"][0]), "policy": snap["key"]}
 
 
 def policy_snapshot(actor: nn.Module, norm: VecNorm) -> dict:
@@ -407,7 +412,8 @@ class ReturnScale:
     """Reward scaling by the running standard deviation of the discounted return, as
     gymnasium's ``NormalizeReward`` (Engstrom et al. 2020): per sub-env
     ``G_t = gamma G_{t-1} (1 - done_{t-1}) + r_t`` from each slot's start (the collector
-    resets every sub-env there), the running variance of every ``G_t`` seen (Chan's
+    resets every sub-env there; the return restarts after every done, a time limit's
+    included, as Stable-Baselines3's ``VecNormalize``), the running variance of every ``G_t`` seen (Chan's
     parallel update), each batch's rewards divided by ``sqrt(var + eps)`` after the
     batch's returns are counted. State: ``count``, ``mean``, ``var`` (float64)."""
 
@@ -549,7 +555,9 @@ def run_ppo(state: PPOState, env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, cfg:
     protocol = protocol or ProtocolConfig()
     config = env_config(cfg.env, env_cfg, cfg)
     fpb = frames_per_batch(state, cfg)
-    n_batches = max(1, math.ceil(cfg.frames / fpb))
+    # the step anneals to zero at the frame budget or at the protocol's last mark, if sooner
+    last_mark = math.ceil(protocol.budgets_s()[-1] / config.control_dt)
+    n_batches = max(1, math.ceil(min(cfg.frames, last_mark) / fpb))
     updates_per_batch = cfg.epochs * math.ceil(fpb / cfg.minibatch_size)
     loss = ClipPPOLoss(state.actor, state.value, clip_epsilon=cfg.clip_epsilon,
                        entropy_bonus=cfg.entropy_coef > 0, entropy_coeff=cfg.entropy_coef,
@@ -572,29 +580,30 @@ def run_ppo(state: PPOState, env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, cfg:
         return frozen_env_factory(cfg.env, config, cpg_cfg, norm)
 
     tracker = PolicyTracker(protocol, criterion, make_env_of, lambda: state.norm,
-                            lambda: state.batches - 1, settle_after=10**9)  # fmt: skip
+                            lambda: state.batches - 1, settle_after=10**9, kept=state.kept)  # fmt: skip
 
-    def current():  # the result at a mark; its snapshot kept for the report
-        c = tracker.current(track)
-        if c is not None:
-            state.kept.setdefault(c["policy"], track.result["actor"])
-        return c
+    def current():  # the result at a mark (its snapshot kept for the report)
+        return tracker.current(track)
 
     for batch in [] if budget_spent(state, cfg) else state.collector:  # a finished run's resume
-        done = batch["next", "done"].squeeze(-1)
+        # (num_envs, T) whatever the env's batch (one sub-env's batch is (T,))
+        done = batch["next", "done"].reshape(cfg.num_envs, -1)
+        reward = batch["next", "reward"].reshape(cfg.num_envs, -1)
         n_done = int(done.sum())
         ledger.spend("train", fpb * config.control_dt, current, episodes=n_done)
-        if ledger.exhausted:  # the last mark is recorded: this batch is past the budget
+        if ledger.exhausted:  # the last mark is recorded: this batch, simulated and charged
+            # (its observations in the normaliser), is past the budget and trains nothing
             if checkpoint is not None:
                 checkpoint(state)
             break
         state.episodes += n_done
-        lengths = batch["next", "time"].squeeze(-1)[done]
-        returns = batch["next", "reward"].squeeze(-1).sum(-1)  # per sub-env slot
-        ended = episode_returns(batch["next", "reward"].squeeze(-1), done)
-        reward_per_step = float(batch["next", "reward"].mean())
+        lengths = batch["next", "time"].reshape(cfg.num_envs, -1)[done]
+        returns = reward.sum(-1)  # per sub-env slot
+        ended = episode_returns(reward, done)
+        reward_per_step = float(reward.mean())
         if scale is not None:
-            batch["next", "reward"] = scale(batch["next", "reward"].squeeze(-1), done).unsqueeze(-1)
+            shape = batch["next", "reward"].shape
+            batch["next", "reward"] = scale(reward, done).reshape(shape)
             state.reward_scale = scale.state_dict()
         with torch.no_grad():
             gae(batch)
