@@ -8,7 +8,6 @@ defaults:
   - _self_
   - experiment: null  # conf/experiment/*.yaml: the docs' published runs
 
-seed: 0
 
 hydra:
   help:

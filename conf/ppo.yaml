@@ -15,9 +15,7 @@ defaults:
   - _self_
   - experiment: null  # conf/experiment/*.yaml: the docs' published runs
 
-seed: 0
-env:
-  backend: native
+# env.backend is native by default (PPORunConfig's own)
 
 hydra:
   help:

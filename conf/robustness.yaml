@@ -9,7 +9,6 @@ defaults:
   - run_folder: default  # conf/run_folder/default.yaml: what every recipe's Hydra job shares
   - _self_
 
-seed: 0
 
 hydra:
   help:

@@ -11,9 +11,7 @@ defaults:
   - _self_
   - experiment: null  # conf/experiment/*.yaml: the docs' published runs
 
-seed: 0
-env:
-  backend: native  # the compiled episode path: a generation is one call
+# env.backend is native by default (SearchRunConfig's own): a generation is one compiled call
 
 hydra:
   help:

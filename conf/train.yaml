@@ -14,18 +14,13 @@ defaults:
   - _self_
   - experiment: null  # conf/experiment/*.yaml: the docs' published runs
 
-seed: 0
 # The main job (README's first command) is the robust-walk benchmark's run of the learner:
 # the native backend, the protocol's whole budget of 15,000 simulated seconds (its last
 # mark ends the run; algo.episodes only caps it), the result tracked on the selection set.
 # Measured on seeds 0-19 (docs/protocol.md, "The table"): a robust walker at the end on
 # 15/20 (9/10 of seeds 0-9), about a minute of wall time per run. PyBullet: env.backend=bullet;
-# the earlier stop at a settled result: algo.stop_when_settled=true.
-env:
-  backend: native
-algo:
-  episodes: 100000
-  stop_when_settled: false
+# the earlier stop at a settled result: algo.stop_when_settled=true. These defaults are
+# cpgrl.config.TrainRunConfig's own (not restated here: a default is set in one place).
 
 hydra:
   run:

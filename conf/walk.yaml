@@ -10,7 +10,6 @@ defaults:
   - _self_
   - experiment: null  # conf/experiment/*.yaml: the docs' published runs
 
-seed: 0
 
 hydra:
   help:

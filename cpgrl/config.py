@@ -135,13 +135,18 @@ class LoggerConfig:
 
 @dataclass
 class TrainRunConfig:
-    """``experiments/train.py``: learn the feedback gains with the CPG-actor-critic."""
+    """``experiments/train.py``: learn the feedback gains with the CPG-actor-critic. The
+    defaults are the recipe's (conf/train.yaml restates none of them): the native
+    backend, and the benchmark protocol's whole budget (its last mark ends the run;
+    ``algo.episodes`` only caps it, and a settled result does not stop it)."""
 
-    env: VirtualEnvConfig = field(default_factory=VirtualEnvConfig)
+    env: VirtualEnvConfig = field(default_factory=lambda: VirtualEnvConfig(backend="native"))
     cpg: CPGConfig = field(default_factory=CPGConfig)
     actor: ActorConfig = field(default_factory=ActorConfig)
     critic: CriticConfig = field(default_factory=CriticConfig)
-    algo: AlgoConfig = field(default_factory=AlgoConfig)
+    algo: AlgoConfig = field(
+        default_factory=lambda: AlgoConfig(episodes=100_000, stop_when_settled=False)
+    )
     criterion: WalkCriterion = field(default_factory=WalkCriterion)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     video: VideoConfig = field(default_factory=VideoConfig)

@@ -226,3 +226,21 @@ def test_the_ppo_experiments_compose_to_their_stated_setups():
         five = ppo_cfg("experiment=ppo_five_seeds", f"ppo.env={kind}")
         # the frames end the run first, and the step anneals over them, as recorded
         assert five.protocol.budgets_s()[-1] >= five.ppo.frames * dt
+
+
+@pytest.mark.parametrize("recipe", ["train", "search", "ppo", "cmaes", "walk", "robustness"])
+def test_a_recipe_yaml_restates_no_default_of_its_schema(recipe):
+    """A default lives in its dataclass only (issue 31: a yaml that restated one made an
+    edit of the default do nothing): conf/<recipe>.yaml holds its defaults list and its
+    Hydra block, no config key; and the Python API's default run is the recipe's
+    (TrainRunConfig: the native backend, the protocol's whole budget)."""
+    from omegaconf import OmegaConf
+
+    own = OmegaConf.load(Path(CONF) / f"{recipe}.yaml")
+    assert set(own.keys()) <= {"defaults", "hydra"}, set(own.keys())
+    if recipe == "train":
+        from cpgrl.config import TrainRunConfig
+
+        cfg, plain = config.to_dataclass(load("train", [])), TrainRunConfig()
+        assert cfg.env.backend == plain.env.backend == "native"
+        assert (cfg.algo.episodes, cfg.algo.stop_when_settled) == (plain.algo.episodes, False) == (100_000, False)

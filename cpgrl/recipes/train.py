@@ -15,7 +15,7 @@ pictures and video for each controller: result/ (the run's result: the best cont
 by the walk test and the pushes, see cpgrl.algos.cpg_ac.result),
 first_walk/ (the first that passed the walk test) and final/ (the last); summary.json
 (the evaluation protocol's numbers for each). The last stdout line is the summary JSON.
-By default (conf/train.yaml) the run spends the benchmark protocol's whole budget
+By default (TrainRunConfig's defaults) the run spends the benchmark protocol's whole budget
 (15,000 simulated seconds, its last mark ends the run; algo.episodes caps it); with
 algo.stop_when_settled=true it ends once its result has settled (held for
 algo.settle_after walk tests).
