@@ -2,10 +2,11 @@
 the body's raw physics rate measured in the same run.
 
     python benchmarks/bench_ppo.py [--batches 2] [--envs 1 16 64] [--intervals 5 10 30] [--threads 1]
+        [--minibatch 1024]    # experiment=ppo_walker's: --envs 64 --minibatch 4096
 
 For each control interval (ms: physics steps per PPO step) and number of sub-envs, PPO-torque
 as ``experiments/train_ppo.py`` builds it (native backend, VecNorm, TorchRL's collector and
-ClipPPOLoss, 10 epochs of 1024-frame minibatches): ``collect_fps`` is the collector alone
+ClipPPOLoss, 10 epochs of ``--minibatch``-frame minibatches): ``collect_fps`` is the collector alone
 (rollouts of the current policy), ``train_fps`` the whole loop of ``run_ppo`` (collection,
 GAE, the epochs of updates), each over ``--batches`` batches of one 5 s episode slot per
 sub-env, after one warm-up batch. ``raw_pybullet_steps_per_s`` is bare ``stepSimulation``
@@ -33,9 +34,9 @@ from cpgrl.envs.virtual import VirtualEnvConfig  # noqa: E402
 from cpgrl.recipes.runfolder import set_threads  # noqa: E402
 
 
-def rates(interval_ms: int, envs: int, batches: int) -> dict:
+def rates(interval_ms: int, envs: int, batches: int, minibatch: int = 1024) -> dict:
     env_cfg, cpg_cfg = VirtualEnvConfig(backend="native"), CPGConfig()
-    cfg = PPOConfig(env="torque", n_substeps=interval_ms, num_envs=envs,
+    cfg = PPOConfig(env="torque", n_substeps=interval_ms, num_envs=envs, minibatch_size=minibatch,
                     eval_every_frames=10**12, checkpoint_every=10**6)  # fmt: skip
     state = build(env_cfg, cpg_cfg, cfg, seed=0)
     fpb = frames_per_batch(state, cfg)
@@ -51,7 +52,7 @@ def rates(interval_ms: int, envs: int, batches: int) -> dict:
     out = run_ppo(state, env_cfg, cpg_cfg, dataclasses.replace(cfg, frames=(batches + 1) * fpb))
     train = (out["frames"] - fpb) / (time.perf_counter() - t0)
     state.collector.shutdown()
-    return {"interval_ms": interval_ms, "envs": envs, "frames_per_batch": fpb,
+    return {"interval_ms": interval_ms, "envs": envs, "minibatch": minibatch, "frames_per_batch": fpb,
             "collect_fps": round(collect), "train_fps": round(train),
             "physics_steps_per_s_collect": round(collect * interval_ms)}  # fmt: skip
 
@@ -59,6 +60,7 @@ def rates(interval_ms: int, envs: int, batches: int) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batches", type=int, default=2)
+    ap.add_argument("--minibatch", type=int, default=1024, help="PPO's minibatch (frames)")
     ap.add_argument("--envs", type=int, nargs="+", default=[1, 16, 64])
     ap.add_argument("--intervals", type=int, nargs="+", default=[5, 10, 30])
     ap.add_argument(
@@ -73,7 +75,7 @@ def main() -> None:
            "native_physics_steps_per_s": round(physics_rate("native", 1, 2.0)), "rows": []}  # fmt: skip
     for ms in args.intervals:
         for n in args.envs:
-            row = rates(ms, n, args.batches)
+            row = rates(ms, n, args.batches, args.minibatch)
             print(row, flush=True)
             out["rows"].append(row)
     print(json.dumps(out))

@@ -335,3 +335,28 @@ def test_a_policy_snapshot_keeps_the_statistics_of_its_moment():
     env.rollout(5)
     assert float(snap["norm"]["_extra_state"]["observation_count"]) == count
     assert float(norm.state_dict()["_extra_state"]["observation_count"]) > count
+
+
+def test_the_diagnostics_table_reads_a_run_as_written(tmp_path):
+    """benchmarks/ppo_diagnostics.py on a hand-written run: the first batch whose slots
+    last the whole 5 s, and the last batch's numbers, as the files give them."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import ppo_diagnostics
+
+    run = tmp_path / "seed7"
+    run.mkdir()
+    cols = ["batch", "frames", "mean_episode_length_s", "train_sim_s", "return_per_episode",
+            "reward_per_step", "kl_approx", "clip_fraction", "explained_variance", "sigma"]  # fmt: skip
+    table = [[0, 64000, 0.5, 320, 96, 0.9, 0.005, 0.05, 0.4, 0.2],
+             [1, 128000, 4.95, 640, 900, 0.95, 0.004, 0.04, 0.8, 0.19],
+             [2, 192000, 5.0, 960, 998, 0.998, 0.003, 0.03, -0.5, 0.18]]  # fmt: skip
+    with open(run / "episodes.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        w.writerows(table)
+    (run / "summary.json").write_text(json.dumps({"seed": 7, "wall_s": 1.0, "final": {
+        "walks": False, "walk_distance_m": 0.01, "long_run_fell_at_s": None}}))  # fmt: skip
+    (d,) = ppo_diagnostics.main([str(tmp_path)])
+    assert d["full_slots_from_frames"] == 128000 and d["full_slots_from_train_s"] == 640.0
+    assert (d["return_per_episode"], d["explained_variance"], d["sigma"]) == (998.0, -0.5, 0.18)
+    assert d["seed"] == 7 and d["final_walks"] is False
