@@ -9,7 +9,7 @@ defaults:
   - override /hydra/launcher: joblib
   - _self_
 ppo:
-  actor_lr: 0.03
+  actor_lr: 0.01
 hydra:
   launcher:
     n_jobs: 2
