@@ -159,6 +159,26 @@ STEPS: dict[str, tuple[str, list[str]]] = {
         "benchmarks/calibrate_walk_test.py --seeds 12",
         "benchmarks/backend_agreement.py",
     ]),
+    "ppo_benchmark": ("docs/ppo.md (PPO-torque's and CPG-PPO's screens on seeds 100-102, their ten report "
+                      "seeds, the diagnostics, the benchmark rows beside the benchmark step's learner and "
+                      "CMA-ES on seeds 0-9, PPO-torque's quiet throughput)", [
+        "experiments/train_ppo.py -m experiment=screen_ppo hydra.sweep.dir={out}/screen_ppo",
+        "experiments/benchmark.py " + " ".join(f"--method n{n} {{out}}/screen_ppo/ppo.n_substeps={n}"
+                                               for n in (5, 10, 20)) + " --trial-set selection --out {out}/screen_ppo_table",
+        "experiments/train_ppo.py -m experiment=screen_cpg_ppo "
+        "hydra.sweep.dir={out}/screen_cpg_ppo",
+        "experiments/benchmark.py " + " ".join(f"--method lr{lr} {{out}}/screen_cpg_ppo/ppo.actor_lr={lr}"
+                                               for lr in ("0.01", "0.03", "0.1")) + " --trial-set selection "
+        "--out {out}/screen_cpg_ppo_table",
+        "experiments/train_ppo.py -m experiment=benchmark_ppo hydra.sweep.dir={out}/ppo_torque",
+        "experiments/train_ppo.py -m experiment=benchmark_cpg_ppo hydra.sweep.dir={out}/cpg_ppo",
+        "benchmarks/ppo_diagnostics.py {out}/ppo_torque",
+        "experiments/benchmark.py --method ppo_torque {out}/ppo_torque --method cpg_ppo {out}/cpg_ppo "
+        "--method cpg_actor_critic " + " ".join(f"reproduce/benchmark/cpg_actor_critic/seed{s}" for s in range(10))
+        + " --method search_cmaes " + " ".join(f"reproduce/benchmark/cmaes/seed{s}" for s in range(10))
+        + " --baseline search_cmaes --out {out}/table",
+        "benchmarks/bench_ppo.py --envs 64 --intervals 5 --minibatch 4096 --batches 2",
+    ]),
     "speed": ("docs/speed.md (throughput, both backends), docs/results.md (PPO throughput)", [
         "benchmarks/bench.py",
         "benchmarks/profile_episode.py --backend native",

@@ -3,7 +3,7 @@
 # configurations of experiment=cpg_ppo's gain step (ppo.actor_lr = 0.01, 0.03, 0.1, the
 # learner's own screen of its step) on the tuning seeds 100-102, at the benchmark's
 # budget, two jobs, judged on the selection set:
-#   python experiments/train_ppo.py -m experiment=screen_cpg_ppo ppo.actor_lr=0.01,0.03,0.1
+#   python experiments/train_ppo.py -m experiment=screen_cpg_ppo
 defaults:
   - cpg_ppo
   - override /hydra/launcher: joblib
@@ -14,6 +14,7 @@ hydra:
   sweeper:
     params:
       seed: 100,101,102
+      ppo.actor_lr: 0.01,0.03,0.1  # the three configurations
   job:
     config:
       override_dirname:

@@ -3,7 +3,7 @@
 # configurations of experiment=ppo_walker's control interval (ppo.n_substeps = 5, 10,
 # 20 ms) on the tuning seeds 100-102, at the benchmark's budget (its marks, to 3000
 # episodes' worth), two jobs, judged on the selection set:
-#   python experiments/train_ppo.py -m experiment=screen_ppo ppo.n_substeps=5,10,20
+#   python experiments/train_ppo.py -m experiment=screen_ppo
 #   python experiments/benchmark.py --method n5 multirun/screen/ppo/ppo.n_substeps=5 ... \
 #     --trial-set selection --out docs/ppo/screen
 defaults:
@@ -18,6 +18,7 @@ hydra:
   sweeper:
     params:
       seed: 100,101,102
+      ppo.n_substeps: 5,10,20  # the three configurations
   job:
     config:
       override_dirname:
