@@ -9,8 +9,9 @@ For each number of extra dimensions d: x uniform on [-1, 1]^(2 + d), y = f(x1, x
 normalized MSE on 2000 noiseless test points (x1, x2 uniform, the extra dimensions
 uniform too), the live units, how many were produced and deleted, and each unit's width
 (standard deviation) along the signal and the noise dimensions (medians over the
-units), and the update time per sample (wall, this machine's load included). ``--production``: the NGnetConfig's production variant. The last stdout line is
-one JSON object.
+units), and the update time per sample (wall, this machine's load included).
+``--production``: the NGnetConfig's production variant; ``--set``: other NGnetConfig
+keys. The last stdout line is one JSON object.
 """
 
 from __future__ import annotations

@@ -13,29 +13,29 @@ one JSON line.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from cpgrl import runs
 from cpgrl.recipes.summarize import runs_in
+from cpgrl.viz.curves import read_episodes
 
 
 def diagnose(run: Path, stand_s: float) -> dict:
-    with open(run / "episodes.csv", newline="") as f:
-        rows = list(csv.DictReader(f))
-    if not rows:
-        raise runs.RunFolderError(f"{run}/episodes.csv has no rows")
+    ep = read_episodes(run / "episodes.csv")
     s = runs.read_summary(run)
-    full = next((r for r in rows if float(r["mean_episode_length_s"]) >= stand_s), None)
-    last, final = rows[-1], s.get("final") or {}
+    full = np.flatnonzero(ep["mean_episode_length_s"] >= stand_s)
+    i = int(full[0]) if len(full) else None
+    final = s.get("final") or {}
     return {"run": str(run), "seed": s.get("seed"),
-            "full_slots_from_frames": None if full is None else int(full["frames"]),
-            "full_slots_from_train_s": None if full is None else float(full["train_sim_s"] or "nan"),
-            **{k: round(float(last[k]), 4) for k in ("return_per_episode", "reward_per_step",
-                                                       "kl_approx", "clip_fraction",
-                                                       "explained_variance", "sigma")},
+            "full_slots_from_frames": None if i is None else int(ep["frames"][i]),
+            "full_slots_from_train_s": None if i is None else float(ep["train_sim_s"][i]),
+            **{k: round(float(ep[k][-1]), 4) for k in ("return_per_episode", "reward_per_step",
+                                                        "kl_approx", "clip_fraction",
+                                                        "explained_variance", "sigma")},
             "final_walks": final.get("walks"), "final_distance_m": final.get("walk_distance_m"),
             "final_fell_at_s": final.get("long_run_fell_at_s"), "wall_s": s.get("wall_s")}  # fmt: skip
 

@@ -93,30 +93,38 @@ def report_run(run: str | Path, protocol: ProtocolConfig | None = None,
                 return old
         except (OSError, json.JSONDecodeError):
             pass  # a damaged report is run again
-    if ppo:
+    if ppo:  # a mark names a policy snapshot in policy.pt
         from cpgrl.baselines.ppo import load_result_policies, policy_env_factory
 
         policies = load_result_policies(run, env)
-    else:
+
+        def tag_of(c) -> str:
+            if c["policy"] not in policies:
+                raise runs.RunFolderError(f"{run}/policy.pt holds no result {c['policy']!r}, "
+                                          "which a budget mark of its summary names")  # fmt: skip
+            return c["policy"]
+
+        def trials_of(c) -> dict:
+            p = policies[c["policy"]]
+            return run_trials(policy_env_factory(p), p.actor, protocol, criterion, trial_set)
+    else:  # a mark holds the gains (and W_act) themselves
         make_env = controller_env_factory(env, saved.cpg)
+
+        def tag_of(c) -> str:
+            return json.dumps([c["gains"], c["w_act"]])
+
+        def trials_of(c) -> dict:
+            actor = FeedbackActor(ActorConfig(gains=c["gains"], w_act=c["w_act"]))
+            return run_trials(make_env, make_actor_module(actor), protocol, criterion, trial_set)
     cache: dict[str, dict] = {}
     marks = []
     for row in anytime:
         c = row["controller"]
         rep = None
         if c is not None:
-            tag = c["policy"] if ppo else json.dumps([c["gains"], c["w_act"]])
+            tag = tag_of(c)
             if tag not in cache:
-                if ppo:
-                    if tag not in policies:
-                        raise runs.RunFolderError(f"{run}/policy.pt holds no result {tag!r}, "
-                                                  "which a budget mark of its summary names")  # fmt: skip
-                    p = policies[tag]
-                    r = run_trials(policy_env_factory(p), p.actor, protocol, criterion, trial_set)
-                else:
-                    actor = FeedbackActor(ActorConfig(gains=c["gains"], w_act=c["w_act"]))
-                    r = run_trials(make_env, make_actor_module(actor), protocol, criterion,
-                                   trial_set)  # fmt: skip
+                r = trials_of(c)
                 cache[tag] = {k: v for k, v in r.items() if k != "per_trial"} | {
                     "failed": [t for t in r["per_trial"] if not t["passed"]]}
             rep = cache[tag]

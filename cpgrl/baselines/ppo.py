@@ -413,9 +413,9 @@ class ReturnScale:
     gymnasium's ``NormalizeReward`` (Engstrom et al. 2020): per sub-env
     ``G_t = gamma G_{t-1} (1 - done_{t-1}) + r_t`` from each slot's start (the collector
     resets every sub-env there; the return restarts after every done, a time limit's
-    included, as Stable-Baselines3's ``VecNormalize``), the running variance of every ``G_t`` seen (Chan's
-    parallel update), each batch's rewards divided by ``sqrt(var + eps)`` after the
-    batch's returns are counted. State: ``count``, ``mean``, ``var`` (float64)."""
+    included, as Stable-Baselines3's ``VecNormalize``), the running variance of every
+    ``G_t`` seen (Chan's parallel update), each batch's rewards divided by
+    ``sqrt(var + eps)`` after the batch's returns are counted. State: ``count``, ``mean``, ``var`` (float64)."""
 
     def __init__(self, gamma: float, eps: float = 1e-8):
         self.gamma, self.eps = gamma, eps
@@ -525,6 +525,12 @@ def frames_per_batch(state: PPOState, cfg: PPOConfig) -> int:
     return cfg.num_envs * state.env.base_env.config.max_steps
 
 
+def frame_budget(cfg: PPOConfig, protocol: ProtocolConfig, control_dt: float) -> int:
+    """The frames a run trains for at most: ``ppo.frames``, or the frames of the
+    protocol's last mark at ``control_dt`` if sooner (what the step anneals over)."""
+    return min(cfg.frames, math.ceil(protocol.budgets_s()[-1] / control_dt))
+
+
 def budget_spent(state: PPOState, cfg: PPOConfig) -> bool:
     """The frame or episode budget reached, the protocol's last budget mark recorded, or
     the first walk with ``stop_on_walk``."""
@@ -555,9 +561,8 @@ def run_ppo(state: PPOState, env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, cfg:
     protocol = protocol or ProtocolConfig()
     config = env_config(cfg.env, env_cfg, cfg)
     fpb = frames_per_batch(state, cfg)
-    # the step anneals to zero at the frame budget or at the protocol's last mark, if sooner
-    last_mark = math.ceil(protocol.budgets_s()[-1] / config.control_dt)
-    n_batches = max(1, math.ceil(min(cfg.frames, last_mark) / fpb))
+    n_batches = max(1, math.ceil(frame_budget(cfg, protocol, config.control_dt) / fpb))
+    every = cfg.eval_interval(config.control_dt)  # frames between walk tests
     updates_per_batch = cfg.epochs * math.ceil(fpb / cfg.minibatch_size)
     loss = ClipPPOLoss(state.actor, state.value, clip_epsilon=cfg.clip_epsilon,
                        entropy_bonus=cfg.entropy_coef > 0, entropy_coeff=cfg.entropy_coef,
@@ -642,7 +647,6 @@ def run_ppo(state: PPOState, env_cfg: VirtualEnvConfig, cpg_cfg: CPGConfig, cfg:
                # ClipPPOLoss's loss_critic carries critic_coef: the column is the value's MSE
                "value_loss": _mean(diag["loss_critic"]) / cfg.critic_coef if cfg.critic_coef > 0
                else float("nan"), "sigma": float(batch["scale"].mean())}  # fmt: skip
-        every = cfg.eval_interval(config.control_dt)
         if state.frames // every > before // every:
             ev, _ = walk_test(make_env_of(state.norm), state.actor, criterion, protocol)
             ledger.spend("eval", ev["sim_s"], current)

@@ -25,14 +25,21 @@ ppo.episodes if sooner. The last stdout line is the summary JSON.
 from __future__ import annotations
 
 import logging
-import math
 
 import hydra
 import torch
 from omegaconf import DictConfig
 
 from cpgrl import checkpoint  # noqa: E402
-from cpgrl.baselines.ppo import METRICS, build, cpg_gains, evaluate_policy, method_name, run_ppo  # noqa: E402
+from cpgrl.baselines.ppo import (  # noqa: E402
+    METRICS,
+    build,
+    cpg_gains,
+    evaluate_policy,
+    frame_budget,
+    method_name,
+    run_ppo,
+)
 from cpgrl.config import PPORunConfig, WalkRunConfig  # noqa: E402
 from cpgrl.evaluate import summary as eval_summary  # noqa: E402
 from cpgrl.recipes.runfolder import (  # noqa: E402
@@ -83,9 +90,8 @@ def run(dcfg: DictConfig) -> None:
     logger = make_logger(cfg.logger, out, state.batches if dcfg.resume else None)
 
     # --- loop
-    # the bar's end: the frame cap or the frames of the protocol's last mark, if sooner
-    last_mark = math.ceil(cfg.protocol.budgets_s()[-1] / state.env.base_env.config.control_dt)
-    bar = Progress(total=min(cfg.ppo.frames, last_mark), initial=state.frames, desc="frames")
+    total = frame_budget(cfg.ppo, cfg.protocol, state.env.base_env.config.control_dt)
+    bar = Progress(total=total, initial=state.frames, desc="frames")
 
     def progress(row):
         episodes.write(row)
